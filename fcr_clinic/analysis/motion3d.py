@@ -1,0 +1,81 @@
+"""3-D rigid motion and helical axis between two marker tables (RSA / motion capture)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from fcr_clinic.errors import InputError, Problem
+from fcr_clinic.kinematics import HelicalAxis, SpatialMotion, helical_axis, spatial_motion
+from fcr_clinic.landmarks.markers import match_markers, read_marker_table
+
+
+@dataclass(frozen=True)
+class MarkerMotion:
+    """Rigid motion from ``before`` to ``after`` markers, with its helical axis."""
+
+    before_path: Path
+    after_path: Path
+    names: tuple[str, ...]
+    before: np.ndarray
+    after: np.ndarray
+    motion: SpatialMotion
+    axis: HelicalAxis
+
+    def to_dict(self) -> dict:
+        """JSON-ready summary; angles in degrees where the key says so, lengths in input units."""
+        return {
+            "before": str(self.before_path),
+            "after": str(self.after_path),
+            "direction": "the motion maps BEFORE onto AFTER: after = R @ before + v",
+            "rotation_matrix": self.motion.rotation.tolist(),
+            "translation": self.motion.translation.tolist(),
+            "rms_residual": float(self.motion.residual),
+            "marker_residuals": {n: float(r) for n, r in zip(self.names, self.motion.marker_residuals)},
+            "helical_axis": {
+                "status": str(self.axis.status),
+                "direction": self.axis.direction.tolist(),
+                "angle_deg": float(np.degrees(self.axis.angle)),
+                "point": self.axis.point.tolist(),
+                "displacement": float(self.axis.displacement),
+                "note": "point is the axis point closest to the origin (n . s = 0); rotation is right-handed about direction",
+            },
+        }
+
+
+def marker_motion(before_csv: str | Path, after_csv: str | Path) -> MarkerMotion:
+    """Read two marker tables, match markers by name and compute motion and helical axis."""
+    before_table = read_marker_table(before_csv)
+    after_table = read_marker_table(after_csv)
+    names, before, after = match_markers(before_table, after_table)
+    motion = spatial_motion(before, after)
+    if not motion.ok:
+        reason = motion.message()
+        if motion.status == "too_few_points":
+            reason = f"only {len(names)} common marker(s); at least three non-collinear markers are needed"
+        raise InputError(Problem(str(before_table.path), reason, field="marker"))
+    axis = helical_axis(motion.rotation, motion.translation)
+    return MarkerMotion(before_table.path, after_table.path, names, before, after, motion, axis)
+
+
+def format_marker_motion(result: MarkerMotion) -> str:
+    """Plain-text report for the terminal."""
+    m, h = result.motion, result.axis
+    fmt = lambda a: "[" + ", ".join(f"{x: .6f}" for x in np.ravel(a)) + "]"  # noqa: E731
+    lines = [
+        f"Rigid motion mapping {result.before_path.name} onto {result.after_path.name} ({len(result.names)} markers)",
+        "R =",
+        *("  " + fmt(row) for row in m.rotation),
+        f"v = {fmt(m.translation)}",
+        f"RMS residual = {float(m.residual):.6g}",
+        "Marker residuals:",
+        *(f"  {n}: {float(r):.6g}" for n, r in zip(result.names, m.marker_residuals)),
+        f"Helical axis ({h.message()}):",
+        f"  n = {fmt(h.direction)}",
+        f"  phi = {np.degrees(float(h.angle)):.6f} deg",
+        f"  s = {fmt(h.point)}",
+        f"  t = {float(h.displacement):.6g}",
+    ]
+    return "\n".join(lines)

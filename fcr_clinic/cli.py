@@ -1,0 +1,107 @@
+"""Command line: parse arguments, call the library, map errors to exit codes.
+
+Exit codes (CONVENTIONS.md section 5): 0 everything processed; 3 a cohort finished with some
+patients in errors.csv; 1 nothing could be processed (bad input); 2 usage error.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import traceback
+from pathlib import Path
+from typing import Callable, Sequence
+
+from fcr_clinic import __version__
+from fcr_clinic.errors import FcrClinicError, InputError, UsageError
+
+EXIT_OK, EXIT_FAILED, EXIT_USAGE, EXIT_PARTIAL = 0, 1, 2, 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser that raises instead of exiting, so main() returns the exit code."""
+
+    def error(self, message: str):  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _cmd_motion3d(args: argparse.Namespace) -> int:
+    from fcr_clinic.analysis.motion3d import format_marker_motion, marker_motion
+    from fcr_clinic.files import write_json
+
+    result = marker_motion(args.before, args.after)
+    print(format_marker_motion(result))
+    if args.out:
+        write_json(args.out, result.to_dict())
+        print(f"wrote {args.out}")
+    if args.plot:
+        from fcr_clinic.plotting.motion3d import plot_marker_motion
+
+        plot_marker_motion(result, args.plot)
+        print(f"wrote {args.plot}")
+    return EXIT_OK
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from fcr_clinic.demo import run_demo
+
+    written = run_demo(args.out, args.fixtures)
+    print(f"wrote {len(written)} files under {args.out}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="fcr-clinic", description=__doc__.splitlines()[0] if __doc__ else None)
+    parser.add_argument("--version", action="version", version=f"fcr-clinic {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+
+    p = sub.add_parser("motion3d", help="rigid motion and helical axis between two 3-D marker tables")
+    p.add_argument("before", type=Path, help="CSV with columns marker,x,y,z (position 1)")
+    p.add_argument("after", type=Path, help="CSV with columns marker,x,y,z (position 2); markers matched by name")
+    p.add_argument("--out", type=Path, help="write the result as JSON here")
+    p.add_argument("--plot", type=Path, help="draw markers and helical axis to this PNG")
+    p.set_defaults(run=_cmd_motion3d)
+
+    p = sub.add_parser("demo", help="run the whole pipeline on the bundled fixtures")
+    p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
+    p.add_argument("--fixtures", type=Path, help="fixtures folder (default: the source checkout's fixtures/)")
+    p.set_defaults(run=_cmd_demo)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (tests call ``main([...])`` in-process)."""
+    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    try:
+        args = parser.parse_args(argv)
+        if not getattr(args, "run", None):
+            parser.print_help()
+            return EXIT_USAGE
+        run: Callable[[argparse.Namespace], int] = args.run
+        return run(args)
+    except UsageError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except InputError as exc:
+        for problem in exc.problems:
+            print(f"error: {problem}", file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        return EXIT_FAILED
+    except FcrClinicError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as exc:  # a bug of ours: say so plainly, never a raw traceback
+        print(f"internal error: {type(exc).__name__}: {exc}. "
+              "Please report it with the command you ran (rerun with --debug for details).", file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        return EXIT_FAILED

@@ -1,0 +1,73 @@
+"""Error types shared by every layer, and the one place that formats them for users.
+
+Every error a user can cause carries the file, and where known the line (row) and field,
+so that the message says what to fix.  The CLI maps these to exit codes; nothing else does.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+
+class FcrClinicError(Exception):
+    """Base class of every error fcr_clinic raises on purpose."""
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One problem found in an input, with where it is and whether it is fatal.
+
+    Attributes
+    ----------
+    file : path of the input file ('' when not tied to a file)
+    message : what is wrong, in words a user can act on
+    line : 1-based line number in the file (the header is line 1), or None
+    field : column or key concerned, or None
+    severity : 'error' (cannot continue in strict mode) or 'warning'
+    """
+
+    file: str
+    message: str
+    line: int | None = None
+    field: str | None = None
+    severity: str = "error"
+
+    def __str__(self) -> str:
+        where = self.file or "<input>"
+        if self.line is not None:
+            where += f", line {self.line}"
+        if self.field:
+            where += f", field '{self.field}'"
+        prefix = "warning: " if self.severity == "warning" else ""
+        return f"{where}: {prefix}{self.message}"
+
+
+class InputError(FcrClinicError):
+    """Bad user input: one or more problems, each naming file, line/field and what is wrong."""
+
+    def __init__(self, problems: list[Problem] | Problem | str, file: str | Path = ""):
+        if isinstance(problems, str):
+            problems = [Problem(str(file), problems)]
+        elif isinstance(problems, Problem):
+            problems = [problems]
+        self.problems: list[Problem] = list(problems)
+        super().__init__("\n".join(str(p) for p in self.problems))
+
+    @property
+    def file(self) -> str:
+        return self.problems[0].file if self.problems else ""
+
+
+class UsageError(FcrClinicError):
+    """The command line itself is wrong (exit code 2)."""
+
+
+class OptionalDependencyError(FcrClinicError):
+    """An optional dependency is needed for this feature; the message names the extra."""
+
+    def __init__(self, package: str, extra: str, feature: str):
+        super().__init__(
+            f"{feature} needs the optional package '{package}'. "
+            f"Install it with: pip install 'fcr-clinic[{extra}]'"
+        )

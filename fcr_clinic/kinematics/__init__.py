@@ -1,0 +1,32 @@
+"""Pure kinematics (numpy only): planar motion and FCR, 3-D rigid motion, helical axis.
+
+Conventions: every motion maps ``before`` onto ``after``; angles are radians; lengths are in the
+units of the input; leading array dimensions are batch dimensions and every result field has them.
+Degenerate inputs are reported per item in a ``status`` field, never as inf or garbage numbers.
+"""
+
+from fcr_clinic.kinematics.helical import (
+    HELICAL_STATUS_MESSAGES,
+    HelicalAxis,
+    helical_axis,
+    rotation_from_axis_angle,
+)
+from fcr_clinic.kinematics.planar import (
+    PLANAR_STATUS_MESSAGES,
+    PlanarMotion,
+    apply_planar_motion,
+    planar_motion,
+    rotation_matrix_2d,
+)
+from fcr_clinic.kinematics.spatial import (
+    SPATIAL_STATUS_MESSAGES,
+    DegenerateMotionError,
+    SpatialMotion,
+    spatial_motion,
+)
+
+__all__ = [
+    "HELICAL_STATUS_MESSAGES", "HelicalAxis", "helical_axis", "rotation_from_axis_angle",
+    "PLANAR_STATUS_MESSAGES", "PlanarMotion", "apply_planar_motion", "planar_motion", "rotation_matrix_2d",
+    "SPATIAL_STATUS_MESSAGES", "DegenerateMotionError", "SpatialMotion", "spatial_motion",
+]

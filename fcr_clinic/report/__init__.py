@@ -1,0 +1,1 @@
+"""fcr_clinic.report"""
