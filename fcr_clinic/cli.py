@@ -42,6 +42,64 @@ def _cmd_motion3d(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _settings(args: argparse.Namespace):
+    from fcr_clinic.analysis.levels import AnalysisSettings
+
+    if args.min_rotation < 0 or args.max_scale_deviation < 0 or args.max_residual < 0:
+        raise UsageError("thresholds must not be negative")
+    return AnalysisSettings(min_rotation_deg=args.min_rotation, max_scale_deviation=args.max_scale_deviation,
+                            max_residual=args.max_residual, lenient=args.lenient)
+
+
+def _cmd_analyze(args: argparse.Namespace) -> int:
+    from fcr_clinic.analysis.outputs import write_patient_tables
+    from fcr_clinic.analysis.patient import analyze_patient
+
+    result = analyze_patient(args.patient_dir, _settings(args))
+    for warning in result.warnings:
+        print(warning, file=sys.stderr)
+    written = write_patient_tables(result, args.out)
+    _print_levels(result)
+    print(f"wrote {', '.join(str(p) for p in written)}")
+    return EXIT_OK
+
+
+def _print_levels(result) -> None:
+    print(f"patient {result.patient_id}")
+    for level in result.levels:
+        if level.status == "failed":
+            print(f"  {level.level:7s} failed: {level.message}")
+            continue
+        fcr = "undefined" if level.fcr_x is None else f"({level.fcr_x:+.3f}, {level.fcr_y:+.3f}) h"
+        print(f"  {level.level:7s} {level.status:10s} rotation {level.rotation_deg:+6.2f} deg  FCR {fcr}  "
+              f"scale {level.scale:.3f}  residual {level.residual:.3f}"
+              + (f"  [{'; '.join(level.flags)}]" if level.flags else ""))
+
+
+def _cmd_validate(args: argparse.Namespace) -> int:
+    from fcr_clinic.analysis.patient import check_landmarks
+
+    _, _, problems = check_landmarks(args.patient_dir)
+    for problem in problems:
+        print(problem)
+    if problems:
+        print(f"{len(problems)} problem(s) found", file=sys.stderr)
+        return EXIT_FAILED
+    print(f"{args.patient_dir}: landmarks are valid")
+    return EXIT_OK
+
+
+def _add_analysis_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--min-rotation", type=float, default=5.0, metavar="DEG",
+                   help="below this |rotation| a level is unreliable (default 5)")
+    p.add_argument("--max-scale-deviation", type=float, default=0.05, metavar="X",
+                   help="|scale - 1| above this flags scale_out_of_range (default 0.05)")
+    p.add_argument("--max-residual", type=float, default=0.2, metavar="H",
+                   help="residual (units of h) above this flags high_residual (default 0.2)")
+    p.add_argument("--lenient", action="store_true",
+                   help="turn recoverable landmark problems into warnings and flags")
+
+
 def _cmd_demo(args: argparse.Namespace) -> int:
     from fcr_clinic.demo import run_demo
 
@@ -62,6 +120,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, help="write the result as JSON here")
     p.add_argument("--plot", type=Path, help="draw markers and helical axis to this PNG")
     p.set_defaults(run=_cmd_motion3d)
+
+    p = sub.add_parser("analyze", help="analyse one patient folder: levels.csv, result.json and reports")
+    p.add_argument("patient_dir", type=Path, help="folder with landmarks.csv [, flexion.*, extension.*, patient.json]")
+    p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
+    _add_analysis_options(p)
+    p.set_defaults(run=_cmd_analyze)
+
+    p = sub.add_parser("validate", help="list every problem of a patient's landmarks (exit 1 if any)")
+    p.add_argument("patient_dir", type=Path)
+    p.set_defaults(run=_cmd_validate)
 
     p = sub.add_parser("demo", help="run the whole pipeline on the bundled fixtures")
     p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Mapping
 
 import numpy as np
@@ -70,7 +71,7 @@ class Radiograph:
         PatientSex, StudyDate, StudyTime, StudyDescription, SeriesDescription,
         AccessionNumber, InstitutionName, Modality, BodyPartExamined, ViewPosition,
         AcquisitionDate, Manufacturer), only those present and non-empty.  Empty for
-        raster files.  Show them only when the user asks (``--show-identifiers``).
+        raster files; read-only.  Show them only when the user asks (``--show-identifiers``).
     notes : tuple of str
         What was done to the image, from the vocabulary :data:`NOTES`.
     """
@@ -98,7 +99,7 @@ class Radiograph:
         pixels.flags.writeable = False
         object.__setattr__(self, "pixels", pixels)
         object.__setattr__(self, "path", Path(self.path))
-        object.__setattr__(self, "identifiers", dict(self.identifiers))
+        object.__setattr__(self, "identifiers", MappingProxyType(dict(self.identifiers)))
 
     @property
     def shape(self) -> tuple[int, int]:

@@ -1,0 +1,303 @@
+"""Per-level results: the motion of each upper vertebra relative to the one below, from extension
+to flexion, with status and flags (CONVENTIONS.md sections 3-4).
+
+All levels of a patient are computed in one batched call of the kinematics.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from fcr_clinic.analysis.frames import VertebraFrame, vertebra_frame
+from fcr_clinic.analysis.reference import ReferenceInterval, reference_intervals
+from fcr_clinic.kinematics import planar_motion
+from fcr_clinic.landmarks.model import AI, AS, PI, PS, VERTEBRA_INDEX, VIEWS, Landmarks, level_name
+from fcr_clinic.landmarks.validation import ValidationReport
+
+#: Column order of levels.csv (CONVENTIONS.md section 4, plus the rotation z-score of issue 4).
+LEVEL_COLUMNS = (
+    "patient_id", "level", "upper", "lower", "rotation_deg", "scale", "residual", "fcr_x", "fcr_y",
+    "fcr_x_mm", "fcr_y_mm", "translation", "translation_mm", "fcr_sd_major", "fcr_sd_minor",
+    "fcr_ellipse_deg", "rotation_sd_deg", "rotation_z", "status", "flags", "message",
+)
+
+#: The flag vocabulary, with what each flag means.
+FLAG_DESCRIPTIONS = {
+    "small_rotation": "rotation below the minimum: the centre of rotation is not reliable",
+    "scale_out_of_range": "the fitted scale differs from 1 by more than allowed: the motion was not rigid "
+                          "(digitisation error or a change of projection)",
+    "high_residual": "the least-squares residual is high: the corners do not move as one rigid body",
+    "paradoxical_motion": "negative rotation beyond the minimum: the upper vertebra extended going into "
+                          "flexion (are the views swapped?)",
+    "missing_landmarks": "computed from fewer than four corners of the upper vertebra",
+    "partial_reference": "the lower vertebra has only its superior corners: its endplate defines the frame",
+    "uncalibrated": "no pixel spacing: millimetre values are empty",
+    "outside_reference_range": "rotation or translation outside the reference interval (mean ± 2 SD)",
+    "detector_plane_spacing": "pixel spacing is at the detector plane: millimetres are not corrected for "
+                              "radiographic magnification",
+    "unusable_landmarks": "the corners of a vertebra of this level failed validation",
+}
+
+
+@dataclass(frozen=True)
+class AnalysisSettings:
+    """Thresholds of the per-level flags.
+
+    Attributes
+    ----------
+    min_rotation_deg : below this |rotation| a level is ``unreliable`` (``small_rotation``);
+        5° after Pearcy & Bogduk and clinical practice.
+    max_scale_deviation : ``|scale - 1|`` above this flags ``scale_out_of_range``.
+    max_residual : residual (units of h) above this flags ``high_residual``.  Default 0.2, about 2.5
+        times the mean residual 0.0775 that McCane et al. report for 32 clinical L2 segments with
+        the same corner protocol, so a typical clinical digitisation passes and a gross error
+        (a misplaced corner of ~0.2 h, ~5 mm) does not.
+    lenient : recoverable landmark problems become warnings and flags instead of errors.
+    """
+
+    min_rotation_deg: float = 5.0
+    max_scale_deviation: float = 0.05
+    max_residual: float = 0.2
+    lenient: bool = False
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class ViewGeometry:
+    """Where a level sits in one radiograph (for overlays), image px.
+
+    ``fcr_px`` is the FCR drawn at its place in this view; ``upper_in_frame``/``lower_in_frame``
+    are the corners (4, 2) in the lower frame, in units of this view's h.
+    """
+
+    origin_px: tuple[float, float]
+    x_axis: tuple[float, float]
+    y_axis: tuple[float, float]
+    height_px: float
+    depth_px: float
+    fcr_px: tuple[float, float] | None
+    upper_in_frame: list[list[float]]
+    lower_in_frame: list[list[float]]
+
+
+@dataclass(frozen=True)
+class LevelResult:
+    """One motion segment's result; numbers are None where undefined (written as empty cells)."""
+
+    level: str
+    upper: str
+    lower: str
+    status: str
+    flags: tuple[str, ...]
+    message: str
+    rotation_deg: float | None = None
+    scale: float | None = None
+    residual: float | None = None
+    fcr_x: float | None = None
+    fcr_y: float | None = None
+    fcr_x_mm: float | None = None
+    fcr_y_mm: float | None = None
+    translation: float | None = None
+    translation_mm: float | None = None
+    fcr_sd_major: float | None = None
+    fcr_sd_minor: float | None = None
+    fcr_ellipse_deg: float | None = None
+    rotation_sd_deg: float | None = None
+    rotation_z: float | None = None
+    n_points: int = 0
+    geometry: dict[str, ViewGeometry] = field(default_factory=dict)
+
+    def row(self, patient_id: str) -> dict:
+        """A levels.csv row."""
+        values = asdict(self)
+        values["patient_id"] = patient_id
+        values["flags"] = ";".join(self.flags)
+        return {c: values.get(c) for c in LEVEL_COLUMNS}
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def find_levels(landmarks: Landmarks) -> list[tuple[str, str]]:
+    """(upper, lower) pairs of adjacent vertebrae digitised in both views (L5-S1 when there is no L6)."""
+    common = sorted(set(landmarks.corners.get("extension", {})) & set(landmarks.corners.get("flexion", {})),
+                    key=VERTEBRA_INDEX.__getitem__)
+    return [(u, l) for u, l in zip(common, common[1:])
+            if VERTEBRA_INDEX[l] == VERTEBRA_INDEX[u] + 1 or (u == "L5" and l == "S1")]
+
+
+def _none_if_nan(value) -> float | None:
+    value = float(value)
+    return value if np.isfinite(value) else None
+
+
+def _lengths_mm(corners: np.ndarray, a: int, b: int, mm_per_pixel: tuple[float, float]) -> np.ndarray:
+    row, col = mm_per_pixel
+    delta = corners[..., a, :] - corners[..., b, :]
+    return np.hypot(delta[..., 0] * col, delta[..., 1] * row)
+
+
+def _frame_sizes_mm(corners: np.ndarray, mm_per_pixel: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """h and d in mm (anisotropic pixels measured per axis), same rules as vertebra_frame."""
+    partial = np.all(np.isnan(corners[..., [PI, AI], :]), axis=(-2, -1))
+    endplate = _lengths_mm(corners, AS, PS, mm_per_pixel)
+    h = (_lengths_mm(corners, AS, AI, mm_per_pixel) + _lengths_mm(corners, PS, PI, mm_per_pixel)) / 2
+    d = (endplate + _lengths_mm(corners, AI, PI, mm_per_pixel)) / 2
+    return np.where(partial, endplate, h), np.where(partial, endplate, d)
+
+
+def compute_levels(
+    landmarks: Landmarks,
+    validation: ValidationReport,
+    mm_per_pixel: dict[str, tuple[float, float] | None],
+    settings: AnalysisSettings = AnalysisSettings(),
+    spacing_flags: tuple[str, ...] = (),
+    reference: dict[str, ReferenceInterval] | None = None,
+) -> list[LevelResult]:
+    """Compute every level of a patient.
+
+    Parameters
+    ----------
+    landmarks : the patient's corners (image px)
+    validation : its validation report; unusable vertebrae fail their levels, missing corners of an
+        upper vertebra are left out of the fit (flag ``missing_landmarks``)
+    mm_per_pixel : per view (row, col) spacing in mm, or None when uncalibrated
+    settings : flag thresholds
+    spacing_flags : calibration remarks that apply to every level (e.g. ``detector_plane_spacing``)
+    reference : reference intervals by level (default: the shipped Abbott 2006 table)
+    """
+    reference = reference_intervals() if reference is None else reference
+    pairs = find_levels(landmarks)
+    if not pairs:
+        return []
+    corners = {view: (np.stack([landmarks.corners[view][u] for u, _ in pairs]),
+                      np.stack([landmarks.corners[view][l] for _, l in pairs])) for view in VIEWS}
+
+    frames: dict[str, VertebraFrame] = {}
+    upper_norm, lower_norm, endplate_x = {}, {}, {}
+    for view in VIEWS:
+        upper, lower = corners[view]
+        with np.errstate(invalid="ignore"):
+            frame = vertebra_frame(lower, above_centroid=np.nanmean(upper, axis=-2))
+            upper_frame = frame.to_frame(upper)
+            lower_frame = frame.to_frame(lower)
+        frames[view] = frame
+        upper_norm[view] = upper_frame / frame.height[:, None, None]
+        lower_norm[view] = lower_frame / frame.height[:, None, None]
+        endplate_x[view] = ((upper_frame[:, PI, 0] + upper_frame[:, AI, 0]) / 2) / frame.depth
+    # The motion runs from extension to flexion.
+    motion = planar_motion(upper_norm["extension"], upper_norm["flexion"])
+    rotation_deg = -np.degrees(motion.rotation)  # positive in flexion: minus the CCW angle (x anterior, y cranial)
+    translation = endplate_x["flexion"] - endplate_x["extension"]
+
+    fcr_image = {v: frames[v].to_image((motion.fcr * frames[v].height[:, None])[:, None, :])[:, 0] for v in VIEWS}
+    calibrated = all(mm_per_pixel.get(v) for v in VIEWS)
+    if calibrated:
+        sizes = {v: _frame_sizes_mm(corners[v][1], mm_per_pixel[v]) for v in VIEWS}
+        h_mm = (sizes["extension"][0] + sizes["flexion"][0]) / 2
+        d_mm = (sizes["extension"][1] + sizes["flexion"][1]) / 2
+    else:
+        h_mm = d_mm = np.full(len(pairs), np.nan)
+
+    results = []
+    for i, (upper, lower) in enumerate(pairs):
+        name = level_name(upper, lower)
+        flags: list[str] = []
+        reasons: list[str] = []
+        failed_reasons = [validation.unusable[(v, vert)] for v in VIEWS for vert in (upper, lower)
+                          if (v, vert) in validation.unusable]
+        if failed_reasons:
+            flags.append("unusable_landmarks")
+        for view in VIEWS:
+            if (view, lower) in validation.missing_corners:
+                failed_reasons.append(f"{lower} lacks corner(s) {', '.join(validation.missing_corners[(view, lower)])} "
+                                      f"in {view}: its frame is undefined")
+        if bool(frames["extension"].partial[i] or frames["flexion"].partial[i]):
+            flags.append("partial_reference")
+        if motion.n_points[i] < 3 and not failed_reasons:
+            failed_reasons.append(f"only {int(motion.n_points[i])} corner(s) of {upper} are present in both views; "
+                                  "at least three are needed")
+        if not failed_reasons and not motion.ok[i]:
+            failed_reasons.append(motion.message(i))
+        if failed_reasons:
+            results.append(LevelResult(level=name, upper=upper, lower=lower, status="failed", flags=tuple(flags),
+                                       message="; ".join(dict.fromkeys(failed_reasons))))
+            continue
+
+        if motion.n_points[i] < 4:
+            flags.append("missing_landmarks")
+            reasons.append(f"computed from {int(motion.n_points[i])} of 4 corners of {upper}")
+        if not calibrated:
+            flags.append("uncalibrated")
+        flags.extend(f for f in spacing_flags if f not in flags)
+        rot = float(rotation_deg[i])
+        if abs(rot) < settings.min_rotation_deg:
+            flags.append("small_rotation")
+            reasons.append(f"rotation {rot:.1f}° is below {settings.min_rotation_deg:g}°: "
+                           "the centre of rotation is not reliable")
+        elif rot < 0:
+            flags.append("paradoxical_motion")
+            reasons.append(f"rotation {rot:.1f}° is negative: the upper vertebra extended going into flexion "
+                           "(check that the views are not swapped)")
+        scale = float(motion.scale[i])
+        if abs(scale - 1) > settings.max_scale_deviation:
+            flags.append("scale_out_of_range")
+            reasons.append(f"scale {scale:.3f} differs from 1 by more than {settings.max_scale_deviation:g}: "
+                           "the motion is not rigid (check the corners)")
+        residual = float(motion.residual[i])
+        if residual > settings.max_residual:
+            flags.append("high_residual")
+            reasons.append(f"residual {residual:.3f} h exceeds {settings.max_residual:g} h: the corners do not "
+                           "move as one rigid body (check the corners)")
+        trans = _none_if_nan(translation[i])
+        if trans is None:
+            reasons.append(f"translation undefined: {upper} lacks an inferior corner")
+        ref = reference.get(name)
+        rotation_z = None
+        if ref is not None:
+            rotation_z = (rot - ref.rotation_mean_deg) / ref.rotation_sd_deg
+            outside = not (ref.rotation_low_deg <= rot <= ref.rotation_high_deg)
+            if trans is not None:
+                outside |= not (ref.translation_low <= trans <= ref.translation_high)
+            if outside:
+                flags.append("outside_reference_range")
+        unreliable = bool(set(flags) & {"small_rotation", "paradoxical_motion", "scale_out_of_range",
+                                        "high_residual", "missing_landmarks"})
+        fcr = motion.fcr[i]
+        geometry = {}
+        for view in VIEWS:
+            frame = frames[view]
+            fcr_px = tuple(float(c) for c in fcr_image[view][i]) if np.all(np.isfinite(fcr)) else None
+            geometry[view] = ViewGeometry(
+                origin_px=tuple(float(c) for c in frame.origin[i]),
+                x_axis=tuple(float(c) for c in frame.x_axis[i]),
+                y_axis=tuple(float(c) for c in frame.y_axis[i]),
+                height_px=float(frame.height[i]),
+                depth_px=float(frame.depth[i]),
+                fcr_px=fcr_px,
+                upper_in_frame=upper_norm[view][i].tolist(),
+                lower_in_frame=lower_norm[view][i].tolist(),
+            )
+        results.append(LevelResult(
+            level=name, upper=upper, lower=lower,
+            status="unreliable" if unreliable else "ok",
+            flags=tuple(dict.fromkeys(flags)),
+            message="; ".join(reasons),
+            rotation_deg=rot,
+            scale=scale,
+            residual=residual,
+            fcr_x=_none_if_nan(fcr[0]),
+            fcr_y=_none_if_nan(fcr[1]),
+            fcr_x_mm=_none_if_nan(fcr[0] * h_mm[i]),
+            fcr_y_mm=_none_if_nan(fcr[1] * h_mm[i]),
+            translation=trans,
+            translation_mm=None if trans is None else _none_if_nan(trans * d_mm[i]),
+            rotation_z=rotation_z,
+            n_points=int(motion.n_points[i]),
+            geometry=geometry,
+        ))
+    return results

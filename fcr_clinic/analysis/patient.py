@@ -1,0 +1,168 @@
+"""One patient folder in, one :class:`PatientResult` out: landmarks, validation, calibration, levels."""
+
+from __future__ import annotations
+
+import platform
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fcr_clinic import __version__
+from fcr_clinic.analysis.levels import AnalysisSettings, LevelResult, compute_levels
+from fcr_clinic.errors import InputError, OptionalDependencyError, Problem
+from fcr_clinic.files import read_json, sha256_of
+from fcr_clinic.landmarks.model import VIEWS, Landmarks
+from fcr_clinic.landmarks.reader import find_landmark_file, read_landmarks_csv
+from fcr_clinic.landmarks.validation import ValidationReport, validate_landmarks
+
+
+@dataclass(frozen=True)
+class ViewImage:
+    """The radiograph of one view (if any) and its calibration.
+
+    ``radiograph`` is the loaded image or None (no file, or unreadable: see ``problem``);
+    ``spacing`` is an :class:`fcr_clinic.imaging.Spacing`.
+    """
+
+    view: str
+    path: Path | None
+    sha256: str | None
+    spacing: Any
+    radiograph: Any = None
+    problem: str | None = None
+
+    def to_dict(self) -> dict:
+        info = {"view": self.view, "path": str(self.path) if self.path else None, "sha256": self.sha256,
+                "problem": self.problem}
+        info.update(self.spacing.as_dict())
+        if self.radiograph is not None:
+            info.update({"format": self.radiograph.format, "shape": list(self.radiograph.shape),
+                         "bits": self.radiograph.bits})
+        return info
+
+
+@dataclass(frozen=True)
+class PatientResult:
+    """Everything computed for one patient (what levels.csv, result.json and the reports show)."""
+
+    patient_id: str
+    folder: Path
+    metadata: dict[str, Any]
+    landmarks: Landmarks
+    levels: list[LevelResult]
+    settings: AnalysisSettings
+    images: dict[str, ViewImage]
+    warnings: list[Problem] = field(default_factory=list)
+    spacing_message: str = ""
+
+    def rows(self) -> list[dict]:
+        return [level.row(self.patient_id) for level in self.levels]
+
+    def to_dict(self) -> dict:
+        """result.json content: results plus settings, versions, input hashes and spacing sources."""
+        return {
+            "patient_id": self.patient_id,
+            "metadata": self.metadata,
+            "levels": [level.to_dict() for level in self.levels],
+            "warnings": [str(w) for w in self.warnings],
+            "settings": self.settings.to_dict(),
+            "software": software_versions(),
+            "inputs": {
+                "folder": str(self.folder),
+                "landmarks": {"path": str(self.landmarks.source), "sha256": sha256_of(self.landmarks.source)},
+                "patient_json": _hash_entry(self.folder / "patient.json"),
+                "images": {view: image.to_dict() for view, image in self.images.items()},
+                "spacing_comparison": self.spacing_message,
+            },
+            "conventions": {
+                "motion": "from extension to flexion",
+                "rotation_deg": "positive in flexion: minus the counter-clockwise angle in the (x anterior, "
+                                "y cranial) frame of the lower vertebra",
+                "frame": "lower vertebra: origin mean of its 4 corners, x anterior, y cranial; units of its height h",
+                "translation": "x of the midpoint of the upper vertebra's inferior endplate in the lower frame / d, "
+                               "flexion minus extension",
+            },
+            "corners_px": {view: {v: c.tolist() for v, c in self.landmarks.corners.get(view, {}).items()}
+                           for view in VIEWS},
+        }
+
+
+def _hash_entry(path: Path) -> dict | None:
+    return {"path": str(path), "sha256": sha256_of(path)} if path.is_file() else None
+
+
+def software_versions() -> dict[str, str]:
+    import cv2
+    import pydicom
+
+    return {"fcr_clinic": __version__, "python": platform.python_version(), "numpy": np.__version__,
+            "opencv": cv2.__version__, "pydicom": pydicom.__version__}
+
+
+def read_patient_metadata(folder: Path) -> dict[str, Any]:
+    """patient.json (optional): every key is carried into the outputs; mm_per_pixel is checked by
+    :func:`fcr_clinic.imaging.resolve_spacing`."""
+    path = folder / "patient.json"
+    return read_json(path) if path.exists() else {}
+
+
+def load_view_images(folder: Path, json_mm: Any, read_images: bool = True) -> tuple[dict[str, ViewImage], list[Problem]]:
+    """Find, load and calibrate each view's radiograph; an unreadable image is a warning, not fatal."""
+    from fcr_clinic.imaging import find_view_image, load_radiograph, resolve_spacing
+
+    images, warnings = {}, []
+    for view in VIEWS:
+        path, radiograph, problem = None, None, None
+        try:
+            path = find_view_image(folder, view)
+            if path is not None and read_images:
+                radiograph = load_radiograph(path)
+        except (InputError, OptionalDependencyError) as exc:
+            problem = str(exc)
+            warnings.append(Problem(str(path or folder), f"image not used ({exc}); the landmark-only analysis "
+                                                         "still runs", field=view, severity="warning"))
+        spacing = resolve_spacing(radiograph, json_mm, json_path=folder / "patient.json")
+        images[view] = ViewImage(view, path, sha256_of(path) if path else None, spacing, radiograph, problem)
+    return images, warnings
+
+
+def check_landmarks(folder: str | Path) -> tuple[Landmarks, ValidationReport, list[Problem]]:
+    """Read and validate a patient's landmarks; returns (landmarks, validation, every problem)."""
+    path = find_landmark_file(folder)
+    landmarks, parse_problems = read_landmarks_csv(path)
+    validation = validate_landmarks(landmarks)
+    return landmarks, validation, parse_problems + validation.problems
+
+
+def analyze_patient(folder: str | Path, settings: AnalysisSettings = AnalysisSettings(),
+                    read_images: bool = True) -> PatientResult:
+    """Analyse one patient folder (CONVENTIONS.md sections 2-4).
+
+    Strict (default): any landmark problem raises InputError listing every problem.  Lenient:
+    recoverable problems become warnings and flags; vertebrae that cannot be trusted fail their
+    levels.  A missing view, or no level that can be computed, raises in both modes.
+    """
+    folder = Path(folder)
+    landmarks, validation, problems = check_landmarks(folder)
+    if validation.missing_views or (problems and not settings.lenient):
+        raise InputError(problems)
+    warnings = [Problem(p.file, p.message, p.line, p.field, "warning") for p in problems]
+    metadata = read_patient_metadata(folder)
+    images, image_warnings = load_view_images(folder, metadata.get("mm_per_pixel"), read_images)
+    warnings += image_warnings
+
+    from fcr_clinic.imaging import compare_view_spacings
+
+    comparison = compare_view_spacings(images["flexion"].spacing, images["extension"].spacing)
+    mm = {view: images[view].spacing.mm_per_pixel for view in VIEWS}
+    spacing_flags = tuple(dict.fromkeys(f for view in VIEWS for f in images[view].spacing.flags
+                                        if f == "detector_plane_spacing"))
+    levels = compute_levels(landmarks, validation, mm, settings, spacing_flags)
+    if not levels:
+        raise InputError(Problem(str(landmarks.source), "no motion segment: no two adjacent vertebrae are digitised "
+                                                        "in both views", field="vertebra"))
+    return PatientResult(patient_id=folder.resolve().name, folder=folder, metadata=metadata, landmarks=landmarks,
+                         levels=levels, settings=settings, images=images, warnings=warnings,
+                         spacing_message=comparison.message)

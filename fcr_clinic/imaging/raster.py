@@ -1,0 +1,137 @@
+"""PNG, JPEG and TIFF radiographs through OpenCV.
+
+Decisions (documented in :func:`fcr_clinic.imaging.load_radiograph`):
+
+* Depth is kept (8 or 16 bit; 32-bit float TIFF too): ``cv2.IMREAD_ANYDEPTH``.
+* Orientation is respected: ``cv2.IMREAD_UNCHANGED`` would ignore the EXIF orientation tag,
+  so we decode with ``IMREAD_ANYDEPTH | IMREAD_ANYCOLOR``, which keeps the depth and the
+  grey/colour layout and applies EXIF (JPEG, PNG eXIf) and TIFF orientation.  The pixels
+  are then the image as a viewer shows it, which is what landmarks are digitised on.
+* Colour images are converted to grey with the BT.601 luma weights (a grey radiograph
+  exported as RGB is unchanged), with the note ``'colour_converted_to_grey'``.  An alpha
+  channel is dropped (``IMREAD_ANYCOLOR`` never returns it).
+* Multi-page TIFFs are refused: which page is the radiograph is not ours to guess.
+* Decoding goes through ``cv2.imdecode`` on the file's bytes, so non-ASCII paths work on
+  every platform.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from ..errors import InputError, Problem
+from . import processing
+from .radiograph import Radiograph
+
+__all__ = ["read_raster", "RASTER_DECODE_FLAGS"]
+
+#: cv2 flags: keep depth and grey/colour layout, apply EXIF/TIFF orientation.
+RASTER_DECODE_FLAGS = cv2.IMREAD_ANYDEPTH | cv2.IMREAD_ANYCOLOR
+
+
+def _truncation_problem(data: bytes, fmt: str) -> str | None:
+    """Say why ``data`` looks truncated, or None.
+
+    Some decoder builds return a partly grey image for a truncated file with only a warning
+    on stderr; a silently wrong image is worse than none, so check the end markers.
+    """
+    if fmt == "png" and b"IEND" not in data[-64:]:
+        return "the PNG file is truncated (no IEND chunk at its end)"
+    # The end-of-image marker FFD9 cannot occur inside entropy-coded JPEG data (0xFF is
+    # stuffed), so its absence near the end means the scan was cut short.
+    if fmt == "jpeg" and b"\xff\xd9" not in data[-4096:]:
+        return "the JPEG file is truncated (no end-of-image marker)"
+    return None
+
+
+def read_raster(path: Path, data: bytes, fmt: str) -> Radiograph:
+    """Decode a PNG, JPEG or TIFF already read into memory.
+
+    Parameters
+    ----------
+    path : Path
+        The file (for the result and for messages).
+    data : bytes
+        Its content.
+    fmt : {'png', 'jpeg', 'tiff'}
+        Format found from the signature.
+
+    Returns
+    -------
+    Radiograph
+
+    Raises
+    ------
+    InputError
+        The file cannot be decoded, is truncated, has several pages or an unsupported layout.
+    """
+    truncated = _truncation_problem(data, fmt)
+    if truncated:
+        raise InputError(Problem(file=str(path), message=truncated))
+    buf = np.frombuffer(data, dtype=np.uint8)
+    if fmt == "tiff":
+        try:
+            pages = cv2.imcount(str(path))
+        except cv2.error:
+            pages = 1
+        if pages > 1:
+            raise InputError(
+                Problem(
+                    file=str(path),
+                    message=f"the TIFF has {pages} pages; save the radiograph as a single-page image",
+                )
+            )
+    try:
+        arr = cv2.imdecode(buf, RASTER_DECODE_FLAGS)
+    except cv2.error as exc:  # some codecs raise instead of returning None
+        raise InputError(
+            Problem(file=str(path), message=f"cannot decode the {fmt.upper()} image: {exc.err or exc}")
+        ) from None
+    if arr is None or arr.size == 0:
+        raise InputError(
+            Problem(
+                file=str(path),
+                message=f"cannot decode the {fmt.upper()} image (the file is corrupt, truncated or not a {fmt.upper()})",
+            )
+        )
+
+    notes: list[str] = []
+    stored_dtype = arr.dtype
+    photometric = "MONOCHROME2"
+    if arr.ndim == 3 and arr.shape[2] == 1:
+        arr = arr[..., 0]
+    if arr.ndim == 3:
+        if arr.shape[2] not in (3, 4):
+            raise InputError(
+                Problem(file=str(path), message=f"unsupported image with {arr.shape[2]} channels")
+            )
+        if arr.shape[2] == 4:
+            notes.append("alpha_dropped")
+        photometric = "RGB"
+        b, g, r = arr[..., 0], arr[..., 1], arr[..., 2]
+        if np.array_equal(b, g) and np.array_equal(g, r):
+            arr = b  # a grey image stored as colour: exact, no weights needed
+        else:
+            # float luma, not rounded back to the stored dtype; scaled by that dtype below
+            arr = processing.grey_from_colour(arr, order="BGR")
+            notes.append("colour_converted_to_grey")
+
+    if np.issubdtype(stored_dtype, np.integer):
+        info = np.iinfo(stored_dtype)
+        pixels = processing.scale_to_unit(arr, float(info.min), float(info.max))
+    else:
+        notes.append("float_image_min_max_scaled")
+        pixels = processing.unit_from_integer(arr)
+    pixels.flags.writeable = False
+    return Radiograph(
+        pixels=pixels,
+        path=path,
+        format=fmt,
+        bits=int(stored_dtype.itemsize * 8),
+        stored_dtype=stored_dtype.name,
+        photometric=photometric,
+        notes=tuple(notes),
+    )

@@ -1,0 +1,78 @@
+"""The landmark model: views, vertebrae, the four corners of the Frobin protocol, and aliases."""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+VIEWS: tuple[str, ...] = ("extension", "flexion")
+
+#: Corner order used in every (4, 2) corner array.
+CORNERS: tuple[str, ...] = ("anterior_superior", "posterior_superior", "posterior_inferior", "anterior_inferior")
+CORNER_ALIASES = {"as": "anterior_superior", "ps": "posterior_superior",
+                  "pi": "posterior_inferior", "ai": "anterior_inferior"}
+AS, PS, PI, AI = range(4)
+
+#: Vertebrae from cranial to caudal.
+VERTEBRAE: tuple[str, ...] = (
+    tuple(f"C{i}" for i in range(1, 8)) + tuple(f"T{i}" for i in range(1, 13))
+    + tuple(f"L{i}" for i in range(1, 7)) + ("S1",)
+)
+VERTEBRA_INDEX = {name: i for i, name in enumerate(VERTEBRAE)}
+
+
+def normalise_view(text: str) -> str | None:
+    """'Flexion ' -> 'flexion'; None if not a known view."""
+    value = text.strip().lower()
+    return value if value in VIEWS else None
+
+
+def normalise_vertebra(text: str) -> str | None:
+    """'l4' -> 'L4'; None if not a known vertebra."""
+    value = re.sub(r"\s+", "", text).upper()
+    return value if value in VERTEBRA_INDEX else None
+
+
+def normalise_corner(text: str) -> str | None:
+    """'AS', 'as', 'Anterior_Superior', 'anterior superior' -> 'anterior_superior'; None if unknown."""
+    value = re.sub(r"[\s\-]+", "_", text.strip().lower())
+    value = CORNER_ALIASES.get(value, value)
+    return value if value in CORNERS else None
+
+
+def level_name(upper: str, lower: str) -> str:
+    return f"{upper}-{lower}"
+
+
+@dataclass(frozen=True)
+class Landmarks:
+    """Corners of every digitised vertebra in both views, in image pixels (x right, y down).
+
+    Attributes
+    ----------
+    source : the landmark file
+    corners : ``corners[view][vertebra]`` is a (4, 2) float array in :data:`CORNERS` order,
+        NaN for a missing corner
+    lines : ``lines[(view, vertebra, corner)]`` is the file line a corner came from (for messages)
+    """
+
+    source: Path
+    corners: dict[str, dict[str, np.ndarray]]
+    lines: dict[tuple[str, str, str], int] = field(default_factory=dict)
+
+    def vertebrae(self, view: str) -> list[str]:
+        """Vertebrae digitised in a view (at least one corner), cranial to caudal."""
+        return sorted(self.corners.get(view, {}), key=VERTEBRA_INDEX.__getitem__)
+
+    def line_of(self, view: str, vertebra: str) -> int | None:
+        found = [line for (v, vert, _), line in self.lines.items() if v == view and vert == vertebra]
+        return min(found) if found else None
+
+
+def is_superior_only(corners: np.ndarray) -> bool:
+    """True for a vertebra digitised with only its two superior corners (usually S1)."""
+    present = np.all(np.isfinite(corners), axis=-1)
+    return bool(present[AS] and present[PS] and not present[PI] and not present[AI])
