@@ -17,6 +17,10 @@ transcription error, the first term should read R32 - R23):
   ``n x v = (1 - cos phi) n x s + sin(phi) s``, whose solution is
   ``s = v_perp / 2 + cot(phi/2) (n x v) / 2``  (the seed's eq. 3.14 rewritten without
   the 0/0 form ``sin phi / (1 - cos phi)``), and ``t = n . v``.
+
+Conditioning: an error delta in v (or in n, times |v|) moves s by about |delta| / phi; for small
+rotations the axis position is intrinsically ill-conditioned, whatever the algorithm.  The
+angle and direction are not: both keep relative accuracy near 1e-16 over [0, pi].
 """
 
 from __future__ import annotations
@@ -115,6 +119,9 @@ def helical_axis(rotation, translation, *, zero_angle_tol: float = 1e-12,
     with np.errstate(divide="ignore", invalid="ignore"):
         cot_half = 1.0 / np.tan(phi / 2)
     s = 0.5 * v_perp + 0.5 * cot_half[..., None] * np.cross(n, v)
+    # n x v carries a rounding error eps |v| along n, amplified by cot(phi/2) at small phi:
+    # project s back onto the plane n . s = 0 that defines it.
+    s = s - np.sum(n * s, axis=-1)[..., None] * n
 
     no_rotation = phi <= zero_angle_tol
     v_norm = np.linalg.norm(v, axis=-1)

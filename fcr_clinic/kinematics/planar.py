@@ -114,7 +114,7 @@ def planar_motion(before, after, *, zero_rotation_tol: float | None = None) -> P
     zero_rotation_tol : float, optional
         Rotations with ``|theta|`` at or below this (radians) are treated as zero: the FCR is NaN and
         the status is ``'pure_translation'``.  By default the rounding level of the data,
-        ``64 eps (1 + |centroid| / rms radius)``, so only rotations indistinguishable from
+        ``64 eps (1 + max |centroid| / rms radius)``, so only rotations indistinguishable from
         rounding are dropped; clinically small rotations are the caller's business.
 
     Returns
@@ -128,9 +128,11 @@ def planar_motion(before, after, *, zero_rotation_tol: float | None = None) -> P
     n_points = usable.sum(axis=-1)
     weight = usable.astype(float)
 
-    b = np.where(usable, before[..., 0] + 1j * before[..., 1], 0.0)
-    a = np.where(usable, after[..., 0] + 1j * after[..., 1], 0.0)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    clean_b = np.where(usable[..., None], before, 0.0)  # no NaN/inf arithmetic, no warnings
+    clean_a = np.where(usable[..., None], after, 0.0)
+    b = clean_b[..., 0] + 1j * clean_b[..., 1]
+    a = clean_a[..., 0] + 1j * clean_a[..., 1]
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         count = np.maximum(n_points, 1)
         mean_b = b.sum(axis=-1) / count
         mean_a = a.sum(axis=-1) / count
@@ -141,8 +143,8 @@ def planar_motion(before, after, *, zero_rotation_tol: float | None = None) -> P
         coefficient = np.sum(np.conj(e) * f, axis=-1) / e_norm2
 
         # Points "coincide" when their spread is at rounding level relative to their magnitude.
-        magnitude_b = np.max(np.abs(b), axis=-1)
-        magnitude_a = np.max(np.abs(a), axis=-1)
+        magnitude_b = np.max(np.abs(b), axis=-1, initial=0.0)
+        magnitude_a = np.max(np.abs(a), axis=-1, initial=0.0)
         tiny_b = e_norm2 <= (1e3 * _EPS * np.maximum(magnitude_b, 1e-300)) ** 2 * count
         tiny_a = f_norm2 <= (1e3 * _EPS * np.maximum(magnitude_a, 1e-300)) ** 2 * count
 
@@ -158,7 +160,9 @@ def planar_motion(before, after, *, zero_rotation_tol: float | None = None) -> P
 
         if zero_rotation_tol is None:
             rms_radius = np.sqrt(e_norm2 / count)
-            zero_rotation_tol = 64 * _EPS * (1 + np.abs(mean_b) / rms_radius)
+            # centring coordinates of magnitude |centroid| loses eps |centroid| absolute, so the
+            # angle is known to about eps |centroid| / spread
+            zero_rotation_tol = 64 * _EPS * (1 + np.maximum(np.abs(mean_b), np.abs(mean_a)) / rms_radius)
         pure_translation = np.abs(rotation) <= zero_rotation_tol
 
     status = np.full(n_points.shape, "ok", dtype="<U17")
@@ -172,7 +176,7 @@ def planar_motion(before, after, *, zero_rotation_tol: float | None = None) -> P
     rotation = np.where(failed, nan, rotation)
     scale = np.where(failed, nan, scale)
     residual = np.where(failed, nan, residual)
-    v = np.where(failed, nan, v)
+    v = np.where(failed, complex(nan, nan), v)
     fcr = np.where(failed | pure_translation, complex(nan, nan), fcr)
 
     return PlanarMotion(

@@ -112,8 +112,11 @@ def spatial_motion(before, after) -> SpatialMotion:
     f = (a - mean_a[..., None, :]) * weight
 
     def collinear(centred: np.ndarray, points: np.ndarray) -> np.ndarray:
-        spread = np.linalg.svd(centred, compute_uv=False)  # (B, 3) descending
-        magnitude = np.max(np.abs(points), axis=(-2, -1))
+        # singular values of the centred set, padded with zero rows so there are three for any n
+        # (not via the 3x3 scatter matrix: squaring would lose half the digits of the small ones)
+        padded = np.concatenate([centred, np.zeros(centred.shape[:-2] + (3, 3))], axis=-2)
+        spread = np.linalg.svd(padded, compute_uv=False)  # (B, 3) descending
+        magnitude = np.max(np.abs(points), axis=(-2, -1), initial=0.0)
         floor = 1e3 * _EPS * magnitude * np.sqrt(count[..., 0])
         return spread[..., 1] <= np.maximum(1e-10 * spread[..., 0], floor)
 
