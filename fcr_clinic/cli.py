@@ -78,8 +78,9 @@ def _print_levels(result) -> None:
 
 def _cmd_validate(args: argparse.Namespace) -> int:
     from fcr_clinic.analysis.patient import check_landmarks
+    from fcr_clinic.landmarks.reader import find_landmark_file
 
-    _, _, problems = check_landmarks(args.patient_dir)
+    _, _, problems = check_landmarks(find_landmark_file(args.patient_dir))
     for problem in problems:
         print(problem)
     if problems:
@@ -98,6 +99,32 @@ def _add_analysis_options(p: argparse.ArgumentParser) -> None:
                    help="residual (units of h) above this flags high_residual (default 0.2)")
     p.add_argument("--lenient", action="store_true",
                    help="turn recoverable landmark problems into warnings and flags")
+
+
+def _cmd_cohort(args: argparse.Namespace) -> int:
+    from fcr_clinic.cohort import RunOptions, discover_cohort, run_cohort_with_outputs
+
+    if args.jobs < 0:
+        raise UsageError("--jobs must be 0 (all cores) or positive")
+    options = RunOptions(settings=_settings(args), write_reports=not args.no_reports,
+                         show_identifiers=args.show_identifiers, jobs=args.jobs, engine=args.engine,
+                         dask_scheduler=args.scheduler, progress=not args.quiet)
+    cohort = discover_cohort(args.cohort)
+    result = run_cohort_with_outputs(cohort, args.out, options)
+    n_total, n_done = len(result.outcomes), result.n_processed
+    print(f"{n_done} of {n_total} patients processed, {len(result.rows)} levels; wrote "
+          + ", ".join(str(p) for p in result.files))
+    for error in result.errors:
+        print(f"error: {error['patient_id']}: {error['file']}: {error['message']}", file=sys.stderr)
+    if n_done == 0:
+        return EXIT_FAILED
+    return EXIT_PARTIAL if n_done < n_total else EXIT_OK
+
+
+def _add_report_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--no-reports", action="store_true", help="write only the tables, no PDF/HTML reports")
+    p.add_argument("--show-identifiers", action="store_true",
+                   help="add DICOM patient name and dates to the reports (for clinical use)")
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
@@ -126,6 +153,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
     _add_analysis_options(p)
     p.set_defaults(run=_cmd_analyze)
+
+    p = sub.add_parser("cohort", help="analyse every patient of a cohort folder or manifest CSV")
+    p.add_argument("cohort", type=Path, help="folder of patient folders, or a manifest CSV "
+                                             "(patient_id,landmarks[,flexion,extension], metadata columns)")
+    p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (0: all cores; default 1)")
+    p.add_argument("--engine", choices=("local", "dask"), default="local",
+                   help="run locally, or on Dask (needs the 'dask' extra)")
+    p.add_argument("--scheduler", help="address of an existing Dask scheduler (with --engine dask)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_analysis_options(p)
+    _add_report_options(p)
+    p.set_defaults(run=_cmd_cohort)
 
     p = sub.add_parser("validate", help="list every problem of a patient's landmarks (exit 1 if any)")
     p.add_argument("patient_dir", type=Path)

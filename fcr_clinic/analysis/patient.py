@@ -72,7 +72,7 @@ class PatientResult:
             "inputs": {
                 "folder": str(self.folder),
                 "landmarks": {"path": str(self.landmarks.source), "sha256": sha256_of(self.landmarks.source)},
-                "patient_json": _hash_entry(self.folder / "patient.json"),
+                "patient_json": _hash_entry(self.folder / "patient.json") if self.folder else None,
                 "images": {view: image.to_dict() for view, image in self.images.items()},
                 "spacing_comparison": self.spacing_message,
             },
@@ -101,6 +101,23 @@ def software_versions() -> dict[str, str]:
             "opencv": cv2.__version__, "pydicom": pydicom.__version__}
 
 
+@dataclass(frozen=True)
+class PatientInput:
+    """Where one patient's inputs are: from a patient folder or a cohort manifest row.
+
+    ``images[view]`` is the radiograph path or None; ``metadata`` holds patient.json keys and any
+    cohort metadata (participants.csv, manifest columns); ``metadata_file`` is where
+    ``mm_per_pixel`` came from (for messages).
+    """
+
+    patient_id: str
+    landmarks: Path
+    images: dict[str, Path | None]
+    metadata: dict[str, Any]
+    folder: Path | None = None
+    metadata_file: Path | None = None
+
+
 def read_patient_metadata(folder: Path) -> dict[str, Any]:
     """patient.json (optional): every key is carried into the outputs; mm_per_pixel is checked by
     :func:`fcr_clinic.imaging.resolve_spacing`."""
@@ -108,49 +125,61 @@ def read_patient_metadata(folder: Path) -> dict[str, Any]:
     return read_json(path) if path.exists() else {}
 
 
-def load_view_images(folder: Path, json_mm: Any, read_images: bool = True) -> tuple[dict[str, ViewImage], list[Problem]]:
-    """Find, load and calibrate each view's radiograph; an unreadable image is a warning, not fatal."""
-    from fcr_clinic.imaging import find_view_image, load_radiograph, resolve_spacing
+def patient_input_from_folder(folder: str | Path, extra_metadata: dict[str, Any] | None = None) -> PatientInput:
+    """Locate a patient folder's landmark file, radiographs and patient.json (CONVENTIONS.md section 2)."""
+    from fcr_clinic.imaging import find_view_image
+
+    folder = Path(folder)
+    landmarks = find_landmark_file(folder)
+    metadata = dict(extra_metadata or {})
+    metadata.update(read_patient_metadata(folder))
+    return PatientInput(patient_id=folder.resolve().name, landmarks=landmarks,
+                        images={view: find_view_image(folder, view) for view in VIEWS},
+                        metadata=metadata, folder=folder, metadata_file=folder / "patient.json")
+
+
+def load_view_images(patient: PatientInput, read_images: bool = True) -> tuple[dict[str, ViewImage], list[Problem]]:
+    """Load and calibrate each view's radiograph; an unreadable image is a warning, not fatal."""
+    from fcr_clinic.imaging import load_radiograph, resolve_spacing
 
     images, warnings = {}, []
+    json_mm = patient.metadata.get("mm_per_pixel")
     for view in VIEWS:
-        path, radiograph, problem = None, None, None
-        try:
-            path = find_view_image(folder, view)
-            if path is not None and read_images:
+        path, radiograph, problem = patient.images.get(view), None, None
+        if path is not None and read_images:
+            try:
                 radiograph = load_radiograph(path)
-        except (InputError, OptionalDependencyError) as exc:
-            problem = str(exc)
-            warnings.append(Problem(str(path or folder), f"image not used ({exc}); the landmark-only analysis "
-                                                         "still runs", field=view, severity="warning"))
-        spacing = resolve_spacing(radiograph, json_mm, json_path=folder / "patient.json")
+            except (InputError, OptionalDependencyError) as exc:
+                problem = str(exc)
+                warnings.append(Problem(str(path), f"image not used ({exc}); the landmark-only analysis still runs",
+                                        field=view, severity="warning"))
+        spacing = resolve_spacing(radiograph, json_mm, json_path=patient.metadata_file or "patient.json")
         images[view] = ViewImage(view, path, sha256_of(path) if path else None, spacing, radiograph, problem)
     return images, warnings
 
 
-def check_landmarks(folder: str | Path) -> tuple[Landmarks, ValidationReport, list[Problem]]:
-    """Read and validate a patient's landmarks; returns (landmarks, validation, every problem)."""
-    path = find_landmark_file(folder)
-    landmarks, parse_problems = read_landmarks_csv(path)
+def check_landmarks(landmark_file: str | Path) -> tuple[Landmarks, ValidationReport, list[Problem]]:
+    """Read and validate a landmark file; returns (landmarks, validation, every problem)."""
+    landmarks, parse_problems = read_landmarks_csv(landmark_file)
     validation = validate_landmarks(landmarks)
     return landmarks, validation, parse_problems + validation.problems
 
 
-def analyze_patient(folder: str | Path, settings: AnalysisSettings = AnalysisSettings(),
+def analyze_patient(patient: str | Path | PatientInput, settings: AnalysisSettings = AnalysisSettings(),
                     read_images: bool = True) -> PatientResult:
-    """Analyse one patient folder (CONVENTIONS.md sections 2-4).
+    """Analyse one patient (a folder, or a :class:`PatientInput`), CONVENTIONS.md sections 2-4.
 
     Strict (default): any landmark problem raises InputError listing every problem.  Lenient:
     recoverable problems become warnings and flags; vertebrae that cannot be trusted fail their
     levels.  A missing view, or no level that can be computed, raises in both modes.
     """
-    folder = Path(folder)
-    landmarks, validation, problems = check_landmarks(folder)
+    if not isinstance(patient, PatientInput):
+        patient = patient_input_from_folder(patient)
+    landmarks, validation, problems = check_landmarks(patient.landmarks)
     if validation.missing_views or (problems and not settings.lenient):
         raise InputError(problems)
     warnings = [Problem(p.file, p.message, p.line, p.field, "warning") for p in problems]
-    metadata = read_patient_metadata(folder)
-    images, image_warnings = load_view_images(folder, metadata.get("mm_per_pixel"), read_images)
+    images, image_warnings = load_view_images(patient, read_images)
     warnings += image_warnings
 
     from fcr_clinic.imaging import compare_view_spacings
@@ -163,6 +192,6 @@ def analyze_patient(folder: str | Path, settings: AnalysisSettings = AnalysisSet
     if not levels:
         raise InputError(Problem(str(landmarks.source), "no motion segment: no two adjacent vertebrae are digitised "
                                                         "in both views", field="vertebra"))
-    return PatientResult(patient_id=folder.resolve().name, folder=folder, metadata=metadata, landmarks=landmarks,
-                         levels=levels, settings=settings, images=images, warnings=warnings,
-                         spacing_message=comparison.message)
+    return PatientResult(patient_id=patient.patient_id, folder=patient.folder or patient.landmarks.parent,
+                         metadata=patient.metadata, landmarks=landmarks, levels=levels, settings=settings,
+                         images=images, warnings=warnings, spacing_message=comparison.message)

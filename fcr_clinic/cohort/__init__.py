@@ -1,1 +1,29 @@
-"""fcr_clinic.cohort"""
+"""fcr_clinic.cohort: discovery, the batch runner, summaries and statistics."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from fcr_clinic.cohort.discovery import Cohort, CohortEntry, discover_cohort
+from fcr_clinic.cohort.runner import CohortResult, PatientOutcome, RunOptions, process_patient, run_cohort
+from fcr_clinic.cohort.summary import write_cohort_summary
+
+
+def run_cohort_with_outputs(cohort: Cohort, out_dir: str | Path, options: RunOptions = RunOptions()) -> CohortResult:
+    """Run a cohort and write every cohort output: tables, summary, comparisons (and plots/report when enabled)."""
+
+    def outputs(result: CohortResult, out: Path) -> list[Path]:
+        files = write_cohort_summary(result, out)
+        if options.write_reports:
+            try:
+                from fcr_clinic.report import write_cohort_report
+            except ImportError:
+                return files
+            files.extend(write_cohort_report(result, out))
+        return files
+
+    return run_cohort(cohort, out_dir, options, summarise=outputs)
+
+
+__all__ = ["Cohort", "CohortEntry", "CohortResult", "PatientOutcome", "RunOptions", "discover_cohort",
+           "process_patient", "run_cohort", "run_cohort_with_outputs", "write_cohort_summary"]

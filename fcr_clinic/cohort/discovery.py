@@ -1,0 +1,138 @@
+"""Finding the patients of a cohort: a folder of patient folders, or a manifest CSV.
+
+A cohort folder's subfolders are patient folders (the folder name is the ``patient_id``); hidden
+folders and folders starting with ``_`` are skipped.  A manifest CSV has the columns
+``patient_id,landmarks[,flexion,extension]`` plus any metadata columns (``mm_per_pixel`` among
+them; a manifest row carries all its metadata, no patient.json is read), paths relative to the
+manifest.  An optional ``participants.csv`` (or ``.tsv``) at the cohort root, with a
+``patient_id`` column, adds metadata such as ``group``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from fcr_clinic.analysis.patient import PatientInput
+from fcr_clinic.errors import InputError, Problem
+from fcr_clinic.files import read_table
+from fcr_clinic.landmarks.model import VIEWS
+
+PARTICIPANT_FILES = ("participants.csv", "participants.tsv")
+
+
+@dataclass(frozen=True)
+class CohortEntry:
+    """One patient to process: its input, or the problem that stops it from being read."""
+
+    patient_id: str
+    patient: PatientInput | None = None
+    problem: InputError | None = None
+
+
+@dataclass(frozen=True)
+class Cohort:
+    """The patients of a cohort, in a stable order (sorted by patient_id)."""
+
+    source: Path
+    entries: list[CohortEntry] = field(default_factory=list)
+
+
+def _metadata_value(text: str) -> Any:
+    """Manifest/participants cells: numbers become numbers, everything else stays text."""
+    try:
+        number = float(text)
+    except ValueError:
+        return text
+    return int(number) if number.is_integer() and "." not in text else number
+
+
+def read_participants(root: Path) -> dict[str, dict[str, Any]]:
+    """Metadata by patient_id from participants.csv/.tsv at the cohort root (empty if absent)."""
+    for name in PARTICIPANT_FILES:
+        path = root / name
+        if path.is_file():
+            _, rows = read_table(path, required=("patient_id",))
+            table: dict[str, dict[str, Any]] = {}
+            for line, row in rows:
+                pid = row.pop("patient_id")
+                if not pid:
+                    raise InputError(Problem(str(path), "patient_id is empty", line, "patient_id"))
+                if pid in table:
+                    raise InputError(Problem(str(path), f"duplicate patient_id '{pid}'", line, "patient_id"))
+                table[pid] = {k: _metadata_value(v) for k, v in row.items() if k and v != ""}
+            return table
+    return {}
+
+
+def _entry_from_folder(folder: Path, extra: dict[str, Any]) -> CohortEntry:
+    from fcr_clinic.analysis.patient import patient_input_from_folder
+
+    try:
+        return CohortEntry(folder.name, patient=patient_input_from_folder(folder, extra))
+    except InputError as exc:
+        return CohortEntry(folder.name, problem=exc)
+
+
+def discover_cohort(source: str | Path) -> Cohort:
+    """Every patient of a cohort folder or manifest; unreadable patients are entries with a problem.
+
+    Raises InputError only when the cohort itself cannot be read (missing, empty, bad manifest).
+    """
+    source = Path(source)
+    if source.is_file():
+        return _read_manifest(source)
+    if not source.is_dir():
+        raise InputError(Problem(str(source), "cohort folder or manifest not found"))
+    participants = read_participants(source)
+    folders = sorted((p for p in source.iterdir() if p.is_dir() and not p.name.startswith((".", "_"))),
+                     key=lambda p: p.name)
+    if not folders:
+        raise InputError(Problem(str(source), "holds no patient folders (expected one subfolder per patient, "
+                                              "or pass a manifest CSV)"))
+    entries = [_entry_from_folder(folder, participants.get(folder.name, {})) for folder in folders]
+    known = {folder.name for folder in folders}
+    for pid in sorted(set(participants) - known):
+        entries.append(CohortEntry(pid, problem=InputError(Problem(
+            str(source / PARTICIPANT_FILES[0]), f"lists patient '{pid}' but there is no folder {pid}/",
+            field="patient_id"))))
+    return Cohort(source, entries)
+
+
+def _read_manifest(path: Path) -> Cohort:
+    _, rows = read_table(path, required=("patient_id", "landmarks"))
+    root = path.parent
+    participants = read_participants(root) if path.name not in PARTICIPANT_FILES else {}
+    entries, seen = [], {}
+    for line, row in rows:
+        pid = row.get("patient_id", "")
+        if not pid:
+            raise InputError(Problem(str(path), "patient_id is empty", line, "patient_id"))
+        if pid in seen:
+            raise InputError(Problem(str(path), f"duplicate patient_id '{pid}' (first on line {seen[pid]})",
+                                     line, "patient_id"))
+        seen[pid] = line
+        landmarks = root / row["landmarks"] if row["landmarks"] else None
+        if landmarks is None or not landmarks.is_file():
+            entries.append(CohortEntry(pid, problem=InputError(Problem(
+                str(path), f"landmark file '{row['landmarks']}' of patient '{pid}' not found", line, "landmarks"))))
+            continue
+        images: dict[str, Path | None] = {}
+        missing_image = None
+        for view in VIEWS:
+            cell = row.get(view, "")
+            images[view] = root / cell if cell else None
+            if images[view] is not None and not images[view].is_file():
+                missing_image = Problem(str(path), f"{view} image '{cell}' of patient '{pid}' not found", line, view)
+        if missing_image:
+            entries.append(CohortEntry(pid, problem=InputError(missing_image)))
+            continue
+        metadata = dict(participants.get(pid, {}))
+        metadata.update({k: _metadata_value(v) for k, v in row.items()
+                         if k not in ("patient_id", "landmarks", *VIEWS) and k and v != ""})
+        entries.append(CohortEntry(pid, patient=PatientInput(pid, landmarks, images, metadata,
+                                                             folder=None, metadata_file=path)))
+    if not entries:
+        raise InputError(Problem(str(path), "manifest lists no patients", line=1))
+    return Cohort(path, sorted(entries, key=lambda e: e.patient_id))
