@@ -118,3 +118,20 @@ def test_participant_without_folder_is_listed(tmp_path):
     (root / "participants.csv").write_text("patient_id,group\nA,x\nGhost,y\n")
     result = run_cohort_with_outputs(discover_cohort(root), tmp_path / "o", RunOptions(write_reports=False, progress=False))
     assert [e["patient_id"] for e in result.errors] == ["Ghost"]
+
+
+def test_dask_engine_gives_the_same_tables(cohort_dir, tmp_path):
+    pytest.importorskip("dask.distributed")
+    local = run_cohort_with_outputs(discover_cohort(cohort_dir), tmp_path / "a",
+                                    RunOptions(write_reports=False, progress=False))
+    dask = run_cohort_with_outputs(discover_cohort(cohort_dir), tmp_path / "b",
+                                   RunOptions(write_reports=False, progress=False, engine="dask"))
+    assert dask.rows == local.rows and dask.errors == local.errors
+
+
+def test_dask_engine_without_dask_names_the_extra(cohort_dir, tmp_path, monkeypatch, capsys):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "dask.distributed", None)
+    assert main(["cohort", str(cohort_dir), "--out", str(tmp_path / "o"), "--engine", "dask", "--no-reports"]) == 1
+    assert "pip install 'fcr-clinic[dask]'" in capsys.readouterr().err
