@@ -55,10 +55,14 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
     from fcr_clinic.analysis.outputs import write_patient_tables
     from fcr_clinic.analysis.patient import analyze_patient
 
-    result = analyze_patient(args.patient_dir, _settings(args))
+    result = analyze_patient(args.patient_dir, _settings(args), read_images=not args.no_reports)
     for warning in result.warnings:
         print(warning, file=sys.stderr)
     written = write_patient_tables(result, args.out)
+    if not args.no_reports:
+        from fcr_clinic.report import write_patient_report
+
+        written += write_patient_report(result, args.out, show_identifiers=args.show_identifiers)
     _print_levels(result)
     print(f"wrote {', '.join(str(p) for p in written)}")
     return EXIT_OK
@@ -130,8 +134,20 @@ def _add_report_options(p: argparse.ArgumentParser) -> None:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from fcr_clinic.demo import run_demo
 
-    written = run_demo(args.out, args.fixtures)
-    print(f"wrote {len(written)} files under {args.out}")
+    return run_demo(args.out, args.fixtures, jobs=args.jobs)
+
+
+def _cmd_phantom(args: argparse.Namespace) -> int:
+    from fcr_clinic.phantom import write_cohort
+
+    if args.patients < 1:
+        raise UsageError("--patients must be at least 1")
+    try:
+        folder = write_cohort(args.out, args.patients, args.seed, noise_mm=args.noise_mm, region=args.region,
+                              image_format=args.format)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"wrote {args.patients} phantom patient(s) and participants.csv to {folder}")
     return EXIT_OK
 
 
@@ -152,6 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("patient_dir", type=Path, help="folder with landmarks.csv [, flexion.*, extension.*, patient.json]")
     p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
     _add_analysis_options(p)
+    _add_report_options(p)
     p.set_defaults(run=_cmd_analyze)
 
     p = sub.add_parser("cohort", help="analyse every patient of a cohort folder or manifest CSV")
@@ -173,8 +190,20 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("demo", help="run the whole pipeline on the bundled fixtures")
     p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
-    p.add_argument("--fixtures", type=Path, help="fixtures folder (default: the source checkout's fixtures/)")
+    p.add_argument("--fixtures", type=Path,
+                   help="fixtures folder (default: the source checkout's fixtures/; without one, a phantom "
+                        "cohort is generated)")
+    p.add_argument("--jobs", type=int, default=1, help="worker processes (0: all cores; default 1)")
     p.set_defaults(run=_cmd_demo)
+
+    p = sub.add_parser("phantom", help="write a synthetic cohort (radiographs, landmarks, ground truth)")
+    p.add_argument("out", type=Path, help="cohort folder to write")
+    p.add_argument("--patients", type=int, default=10, help="number of patients (default 10)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
+    p.add_argument("--noise-mm", type=float, default=0.5, help="digitisation noise SD per coordinate, mm (default 0.5)")
+    p.add_argument("--region", choices=("lumbar", "cervical"), default="lumbar")
+    p.add_argument("--format", choices=("png", "dicom"), default="png", help="image format (default png)")
+    p.set_defaults(run=_cmd_phantom)
     return parser
 
 

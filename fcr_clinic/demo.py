@@ -1,32 +1,85 @@
-"""The demo: the whole pipeline on the bundled fixtures (what the README's first command runs)."""
+"""The demo: the whole pipeline on the bundled fixtures (what the README's first command runs).
+
+It analyses the fixture cohort (per-patient tables and reports, cohort tables, summary, group
+comparison and cohort report), checks the results against the phantom's ground truth, and
+runs the 3-D marker example.
+"""
 
 from __future__ import annotations
 
+import json
+import tempfile
 from pathlib import Path
+
+import numpy as np
 
 from fcr_clinic.errors import InputError, Problem
 
 
 def default_fixtures_dir() -> Path:
-    """The repository's ``fixtures/`` folder (the demo needs a source checkout or ``--fixtures``)."""
+    """The repository's ``fixtures/`` folder (present in a source checkout)."""
     return Path(__file__).resolve().parents[1] / "fixtures"
 
 
-def run_demo(out_dir: str | Path, fixtures_dir: str | Path | None = None) -> list[Path]:
-    """Run every pipeline stage on the fixtures, write outputs under ``out_dir``; return the files written."""
+def truth_errors(cohort_dir: Path, rows: list[dict]) -> dict[str, float]:
+    """RMS error of rotation (deg), FCR (h) and translation (d) of ok/unreliable levels against truth.json."""
+    errors: dict[str, list[float]] = {"rotation_deg": [], "fcr": [], "translation": []}
+    for row in rows:
+        truth_file = cohort_dir / row["patient_id"] / "truth.json"
+        if row["rotation_deg"] is None or not truth_file.is_file():
+            continue
+        truth = {lv["level"]: lv for lv in json.loads(truth_file.read_text())["levels"]}.get(row["level"])
+        if truth is None:
+            continue
+        errors["rotation_deg"].append(row["rotation_deg"] - truth["rotation_deg"])
+        if row["status"] == "ok" and row["fcr_x"] is not None:
+            errors["fcr"].append(float(np.hypot(row["fcr_x"] - truth["fcr_x"], row["fcr_y"] - truth["fcr_y"])))
+        if row["translation"] is not None:
+            errors["translation"].append(row["translation"] - truth["translation"])
+    return {k: float(np.sqrt(np.mean(np.square(v)))) if v else float("nan") for k, v in errors.items()}
+
+
+def run_demo(out_dir: str | Path, fixtures_dir: str | Path | None = None, jobs: int = 1) -> int:
+    """Run every pipeline stage on the fixtures and write under ``out_dir``; returns the exit code."""
     from fcr_clinic.analysis.motion3d import format_marker_motion, marker_motion
+    from fcr_clinic.cohort import RunOptions, discover_cohort, run_cohort_with_outputs
     from fcr_clinic.files import write_json
     from fcr_clinic.plotting.motion3d import plot_marker_motion
 
-    fixtures = Path(fixtures_dir) if fixtures_dir else default_fixtures_dir()
-    if not fixtures.is_dir():
-        raise InputError(Problem(str(fixtures), "fixtures folder not found; pass --fixtures PATH to a source checkout's fixtures/"))
     out = Path(out_dir)
-    written: list[Path] = []
+    fixtures = Path(fixtures_dir) if fixtures_dir else default_fixtures_dir()
+    temporary = None
+    if fixtures_dir and not fixtures.is_dir():
+        raise InputError(Problem(str(fixtures), "fixtures folder not found"))
+    if not (fixtures / "cohort").is_dir():
+        from fcr_clinic.phantom import write_cohort
 
-    markers = fixtures / "markers"
-    result = marker_motion(markers / "before.csv", markers / "after.csv")
-    print(format_marker_motion(result))
-    written.append(write_json(out / "motion3d" / "result.json", result.to_dict()))
-    written.append(plot_marker_motion(result, out / "motion3d" / "axis.png"))
-    return written
+        temporary = tempfile.TemporaryDirectory(prefix="fcr_clinic_demo_")
+        fixtures = Path(temporary.name)
+        print(f"no bundled fixtures here: generating a 10-patient phantom cohort in {fixtures}")
+        write_cohort(fixtures / "cohort", 10, 2024, detector_pixel_mm_range=(0.40, 0.46))
+    try:
+        cohort_dir = fixtures / "cohort"
+        print(f"== cohort: {cohort_dir}")
+        result = run_cohort_with_outputs(discover_cohort(cohort_dir), out / "cohort", RunOptions(jobs=jobs))
+        print(f"{result.n_processed} of {len(result.outcomes)} patients processed, {len(result.rows)} levels")
+        statuses = [r["status"] for r in result.rows]
+        print("levels: " + ", ".join(f"{statuses.count(s)} {s}" for s in ("ok", "unreliable", "failed")))
+        errors = truth_errors(cohort_dir, result.rows)
+        print(f"against the phantom's truth: RMS error rotation {errors['rotation_deg']:.2f} deg, "
+              f"FCR {errors['fcr']:.3f} h (ok levels), translation {errors['translation']:.4f} d")
+        for path in result.files:
+            print(f"wrote {path}")
+
+        markers = fixtures / "markers"
+        if (markers / "before.csv").is_file():
+            print(f"== 3-D markers: {markers}")
+            motion = marker_motion(markers / "before.csv", markers / "after.csv")
+            print(format_marker_motion(motion))
+            print(f"wrote {write_json(out / 'motion3d' / 'result.json', motion.to_dict())}")
+            print(f"wrote {plot_marker_motion(motion, out / 'motion3d' / 'axis.png')}")
+        print(f"== done: open {out / 'cohort'} (per-patient report.html / report.pdf in each patient folder)")
+        return 0 if result.n_processed == len(result.outcomes) else 3
+    finally:
+        if temporary is not None:
+            temporary.cleanup()

@@ -146,7 +146,9 @@ def load_view_images(patient: PatientInput, read_images: bool = True) -> tuple[d
     json_mm = patient.metadata.get("mm_per_pixel")
     for view in VIEWS:
         path, radiograph, problem = patient.images.get(view), None, None
-        if path is not None and read_images:
+        # Without a patient.json spacing the image header is the calibration: read it even when
+        # no report needs the pixels.
+        if path is not None and (read_images or json_mm is None):
             try:
                 radiograph = load_radiograph(path)
             except (InputError, OptionalDependencyError) as exc:

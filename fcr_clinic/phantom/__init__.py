@@ -1,1 +1,73 @@
-"""fcr_clinic.phantom"""
+"""Synthetic flexion/extension radiographs with known segmental motion (ground truth).
+
+From an integer seed, deterministically: a lumbar (L1-S1) or cervical (C2-T1) spine as four labelled
+corners per vertebra (mm), moved from extension to flexion by a known rotation about a known centre
+of rotation per level, imaged on two films (different global position, slightly different
+magnification, patient facing left or right, 0.1-0.2 mm pixels by default), rendered as 16-bit lateral
+radiographs and written as patient folders (CONVENTIONS.md section 2) with ``truth.json``.
+
+Typical use::
+
+    from fcr_clinic.phantom import generate_spine, write_patient, write_cohort
+    patient = generate_spine(7)                        # L1-S1, control
+    patient.levels[3].rotation_deg                     # true L4-L5 rotation, degrees, + in flexion
+    write_patient("out/P001", patient, noise_mm=0.5)   # images, landmarks.csv, patient.json, truth.json
+    write_cohort("out/cohort", n_patients=10, seed=1)  # P001..P010 + participants.csv
+
+The truth is exact by construction: each level's motion is designed in the frame of its lower vertebra
+(CONVENTIONS.md section 3, built from the corners that are digitised) and composed from the lowest
+vertebra upwards.
+"""
+
+from fcr_clinic.phantom._anatomy import CORNERS, SUPERIOR_CORNERS
+from fcr_clinic.phantom._io import (
+    IMAGE_FORMATS,
+    LandmarkRow,
+    PatientPlan,
+    landmark_rows,
+    mean_mm_per_pixel,
+    plan_cohort,
+    truth_dict,
+    write_cohort,
+    write_landmarks_csv,
+    write_participants,
+    write_patient,
+)
+from fcr_clinic.phantom._model import (
+    GROUPS,
+    VIEWS,
+    Film,
+    LevelTruth,
+    PhantomPatient,
+    Vertebra,
+    apply_transform,
+    generate_spine,
+    reference_frame,
+)
+from fcr_clinic.phantom._render import render_radiograph
+
+__all__ = [
+    "CORNERS",
+    "GROUPS",
+    "IMAGE_FORMATS",
+    "SUPERIOR_CORNERS",
+    "VIEWS",
+    "Film",
+    "LandmarkRow",
+    "LevelTruth",
+    "PatientPlan",
+    "PhantomPatient",
+    "Vertebra",
+    "apply_transform",
+    "generate_spine",
+    "landmark_rows",
+    "mean_mm_per_pixel",
+    "plan_cohort",
+    "reference_frame",
+    "render_radiograph",
+    "truth_dict",
+    "write_cohort",
+    "write_landmarks_csv",
+    "write_participants",
+    "write_patient",
+]

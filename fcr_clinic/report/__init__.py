@@ -1,1 +1,14 @@
-"""fcr_clinic.report"""
+"""fcr_clinic.report: the clinician-facing patient report.
+
+One report model (:func:`build_report_model`, plain data built from a PatientResult) and two
+renderers (:func:`write_pdf`, :func:`write_html`); :func:`write_patient_report` writes both and
+the figures.  Nothing here computes a motion.
+"""
+
+from .html import html_text, write_html
+from .model import DISCLAIMER, ReportModel, build_report_model
+from .patient import write_patient_report
+from .pdf import pdf_bytes, write_pdf
+
+__all__ = ["DISCLAIMER", "ReportModel", "build_report_model", "html_text", "pdf_bytes", "write_html",
+           "write_patient_report", "write_pdf"]

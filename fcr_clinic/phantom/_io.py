@@ -1,0 +1,278 @@
+"""Writers: one phantom patient folder (CONVENTIONS.md section 2) and a cohort of them."""
+
+from __future__ import annotations
+
+import csv
+import datetime as _dt
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from fcr_clinic.phantom._anatomy import CORNERS
+from fcr_clinic.phantom._dicom import write_dicom
+from fcr_clinic.phantom._model import (
+    DEFAULT_DETECTOR_PIXEL_MM_RANGE,
+    GROUPS,
+    VIEWS,
+    PhantomPatient,
+    generate_spine,
+)
+from fcr_clinic.phantom._render import render_radiograph
+
+IMAGE_FORMATS: tuple[str, ...] = ("png", "dicom")
+LANDMARK_HEADER: tuple[str, ...] = ("view", "vertebra", "corner", "x", "y")
+_NOISE_STREAM = 0x1A4D  # second word of the seed of the digitisation-noise stream
+
+
+@dataclass(frozen=True)
+class LandmarkRow:
+    """One row of landmarks.csv: a corner of one vertebra in one view, in pixels (x right, y down)."""
+
+    view: str
+    vertebra: str
+    corner: str
+    x: float
+    y: float
+
+
+@dataclass(frozen=True)
+class PatientPlan:
+    """Who a cohort member is: folder name, phantom seed and participant metadata."""
+
+    patient_id: str
+    seed: int
+    group: str
+    age: int
+    sex: str
+
+
+def landmark_rows(patient: PhantomPatient, noise_mm: float = 0.5) -> list[LandmarkRow]:
+    """The digitised corners of both views, with Gaussian digitisation noise.
+
+    Parameters
+    ----------
+    patient : the phantom
+    noise_mm : SD of the noise per coordinate, mm at the patient (converted with each film's mm_per_pixel);
+        0 gives the exact corners. The noise pattern comes from ``default_rng([seed, stream])`` and only
+        its scale depends on `noise_mm`
+
+    Returns
+    -------
+    Rows in the order: extension then flexion, vertebrae cranial first, corners AS, PS, PI, AI.
+    """
+    if not np.isfinite(noise_mm) or noise_mm < 0:
+        raise ValueError(f"noise_mm must be a finite number >= 0, not {noise_mm!r}")
+    rng = np.random.default_rng([patient.seed, _NOISE_STREAM])
+    rows = []
+    for view in VIEWS:
+        corners = patient.corners_px(view)
+        unit = rng.standard_normal(corners.shape)
+        noisy = corners + unit * (noise_mm / patient.films[view].mm_per_pixel)
+        for i, vertebra in enumerate(patient.vertebrae):
+            for k, corner in enumerate(CORNERS):
+                if corner in vertebra.digitised:
+                    rows.append(LandmarkRow(view, vertebra.name, corner, float(noisy[i, k, 0]), float(noisy[i, k, 1])))
+    return rows
+
+
+def write_landmarks_csv(path: Path, rows: Sequence[LandmarkRow]) -> Path:
+    """Write landmarks.csv (UTF-8, header ``view,vertebra,corner,x,y``); floats round-trip exactly."""
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(LANDMARK_HEADER)
+        writer.writerows((r.view, r.vertebra, r.corner, repr(r.x), repr(r.y)) for r in rows)
+    return path
+
+
+def mean_mm_per_pixel(patient: PhantomPatient) -> float:
+    """Detector pixel / mean magnification of the two films, mm per pixel.
+
+    With this single value for both images, the contract's mm figures (mean of the two views' h in mm)
+    equal the true anatomical mm exactly, because the mean of h_px over the views is h * mean(magnification)
+    / detector pixel.
+    """
+    mags = [patient.films[v].magnification for v in VIEWS]
+    return patient.films["extension"].detector_pixel_mm / float(np.mean(mags))
+
+
+def truth_dict(patient: PhantomPatient, *, noise_mm: float, image_format: str) -> dict:
+    """Everything known about the phantom, for truth.json (JSON-ready)."""
+    from fcr_clinic import __version__
+
+    films = {
+        v: {
+            "detector_pixel_mm": f.detector_pixel_mm,
+            "magnification": f.magnification,
+            "mm_per_pixel_at_patient": f.mm_per_pixel,
+            "rotation_deg": f.rotation_deg,
+            "facing": f.facing,
+            "shape_px": list(f.shape_px),
+            "patient_to_image": f.patient_to_image.tolist(),
+        }
+        for v, f in patient.films.items()
+    }
+    return {
+        "generator": f"fcr_clinic.phantom {__version__}",
+        "conventions": (
+            "CONVENTIONS.md sections 3-4. Motion from extension to flexion; rotation_deg positive in flexion "
+            "(minus the counter-clockwise angle in the lower vertebra's (x anterior, y cranial) frame); fcr_x, fcr_y "
+            "in that frame in units of its height h; translation = x of the upper inferior endplate midpoint in that "
+            "frame / d, flexion minus extension. Corners in pixels: x right, y down, centre of the top-left pixel at "
+            "(0, 0); they are the noise-free values of the rows in landmarks.csv."
+        ),
+        "design": {
+            "seed": patient.seed,
+            "region": patient.region,
+            "group": patient.group,
+            "facing": patient.facing,
+            "lowest_vertebra_corners": patient.lowest_corners,
+            "noise_mm": noise_mm,
+            "noise_px": {v: noise_mm / f.mm_per_pixel for v, f in patient.films.items()},
+            "image_format": image_format,
+            "mm_per_pixel_patient_json": mean_mm_per_pixel(patient) if image_format == "png" else None,
+            "films": films,
+            "vertebrae": {
+                v.name: {"corners_body_mm": v.corners_mm.tolist(), "height_mm": v.height_mm, "depth_mm": v.depth_mm}
+                for v in patient.vertebrae
+            },
+        },
+        "corners_px": {view: patient.digitised_corners_px(view) for view in VIEWS},
+        "levels": [asdict(level) for level in patient.levels],
+    }
+
+
+def _study_date(seed: int) -> _dt.date:
+    days = int(np.random.default_rng([seed, 0xDA7E]).integers(0, 3 * 365))
+    return _dt.date(2021, 1, 4) + _dt.timedelta(days=days)
+
+
+def write_patient(
+    folder: str | Path,
+    patient: PhantomPatient,
+    *,
+    noise_mm: float = 0.5,
+    image_format: str = "png",
+    metadata: Mapping[str, object] | None = None,
+    png_compression: int = 1,
+) -> Path:
+    """Write one patient folder: images, landmarks.csv, patient.json and truth.json.
+
+    Parameters
+    ----------
+    folder : created if missing; its name is the patient_id
+    patient : from `generate_spine`
+    noise_mm : digitisation noise SD per coordinate, mm (see `landmark_rows`)
+    image_format : 'png' (extension.png, flexion.png: 16-bit grey) or 'dicom' (extension.dcm, flexion.dcm: DX
+        with ImagerPixelSpacing and EstimatedRadiographicMagnificationFactor)
+    metadata : extra keys for patient.json (e.g. age, sex); 'group' and 'region' are always written, and
+        'mm_per_pixel' (detector pixel / mean magnification) only for PNG, so DICOM patients calibrate from DICOM
+    png_compression : zlib level 0-9 of the PNGs; noisy 16-bit films barely compress, so the default 1 is
+        ~10x faster than 9 for files ~5 % larger (the fixtures use 9)
+
+    Returns
+    -------
+    The folder.
+    """
+    if image_format not in IMAGE_FORMATS:
+        raise ValueError(f"image_format must be one of {IMAGE_FORMATS}, not {image_format!r}")
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    patient_id = folder.name
+    meta = dict(metadata or {})
+    for view in VIEWS:
+        image = render_radiograph(patient, view)
+        if image_format == "png":
+            if not cv2.imwrite(str(folder / f"{view}.png"), image, [cv2.IMWRITE_PNG_COMPRESSION, png_compression]):
+                raise OSError(f"could not write {folder / f'{view}.png'}")
+        else:
+            write_dicom(
+                folder / f"{view}.dcm", image, patient.films[view], patient_id=patient_id, seed=patient.seed,
+                study_date=_study_date(patient.seed), sex=str(meta.get("sex", "O")),
+                age_years=meta.get("age"), region=patient.region,
+            )
+    write_landmarks_csv(folder / "landmarks.csv", landmark_rows(patient, noise_mm))
+    info: dict[str, object] = {}
+    if image_format == "png":
+        info["mm_per_pixel"] = mean_mm_per_pixel(patient)
+    info.update({"group": patient.group, "region": patient.region, "synthetic": True})
+    info.update(meta)
+    (folder / "patient.json").write_text(json.dumps(info, indent=2) + "\n", encoding="utf-8")
+    truth = truth_dict(patient, noise_mm=noise_mm, image_format=image_format)
+    (folder / "truth.json").write_text(json.dumps(truth, indent=2) + "\n", encoding="utf-8")
+    return folder
+
+
+def plan_cohort(n_patients: int, seed: int) -> list[PatientPlan]:
+    """Who is in a cohort: ids P001..., phantom seeds ``1000 * seed + i``, balanced groups, age and sex.
+
+    Groups are a seeded shuffle of alternating 'control'/'patient'; controls are 25-55 years, patients 35-70.
+    """
+    if n_patients < 1:
+        raise ValueError(f"n_patients must be >= 1, not {n_patients}")
+    rng = np.random.default_rng([seed, 0xC0407])
+    groups = [GROUPS[i % 2] for i in range(n_patients)]
+    order = rng.permutation(n_patients)
+    plans = []
+    width = max(3, len(str(n_patients)))
+    for i in range(n_patients):
+        group = groups[int(order[i])]
+        age = int(rng.integers(25, 56)) if group == "control" else int(rng.integers(35, 71))
+        sex = "F" if rng.random() < 0.5 else "M"
+        plans.append(PatientPlan(f"P{i + 1:0{width}d}", 1000 * int(seed) + i + 1, group, age, sex))
+    return plans
+
+
+def write_participants(path: str | Path, plans: Sequence[PatientPlan]) -> Path:
+    """Write participants.csv with columns patient_id,group,age,sex."""
+    path = Path(path)
+    with open(path, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(("patient_id", "group", "age", "sex"))
+        writer.writerows((p.patient_id, p.group, p.age, p.sex) for p in plans)
+    return path
+
+
+def write_cohort(
+    out_dir: str | Path,
+    n_patients: int,
+    seed: int,
+    noise_mm: float = 0.5,
+    region: str = "lumbar",
+    image_format: str = "png",
+    *,
+    lowest_corners: str | None = None,
+    detector_pixel_mm_range: tuple[float, float] = DEFAULT_DETECTOR_PIXEL_MM_RANGE,
+) -> Path:
+    """Write a phantom cohort: one folder per patient (P001, ...) and participants.csv.
+
+    Parameters
+    ----------
+    out_dir : cohort folder, created if missing
+    n_patients : number of patients (>= 1)
+    seed : cohort seed; patient i (1-based) is ``generate_spine(1000 * seed + i, region, group=...)``
+    noise_mm : digitisation noise SD per coordinate, mm
+    region : 'lumbar' or 'cervical'
+    image_format : 'png' or 'dicom'
+    lowest_corners : 'superior' or 'all' for the lowest vertebra (default: per region, see `generate_spine`)
+    detector_pixel_mm_range : (min, max) detector pixel spacing, mm
+
+    Returns
+    -------
+    The cohort folder.  'patient' group members have reduced rotation at the lower levels.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    plans = plan_cohort(n_patients, seed)
+    for plan in plans:
+        patient = generate_spine(
+            plan.seed, region, group=plan.group, lowest_corners=lowest_corners,
+            detector_pixel_mm_range=detector_pixel_mm_range,
+        )
+        write_patient(out / plan.patient_id, patient, noise_mm=noise_mm, image_format=image_format,
+                      metadata={"age": plan.age, "sex": plan.sex})
+    write_participants(out / "participants.csv", plans)
+    return out

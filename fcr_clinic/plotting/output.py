@@ -1,0 +1,25 @@
+"""Saving figures: PNG bytes that are the same for the same figure (no software or date stamp)."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+from matplotlib.figure import Figure
+
+from fcr_clinic.files import write_bytes
+
+#: Resolution of the saved PNGs (also what the reports embed).
+PNG_DPI = 150
+
+
+def png_bytes(fig: Figure, dpi: float = PNG_DPI) -> bytes:
+    """Render a figure to PNG bytes deterministically (metadata ``Software`` removed)."""
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=dpi, metadata={"Software": None}, facecolor=fig.get_facecolor())
+    return buffer.getvalue()
+
+
+def save_png(fig: Figure, path: str | Path, dpi: float = PNG_DPI) -> Path:
+    """Write a figure as PNG atomically; the same figure gives the same bytes."""
+    return write_bytes(path, png_bytes(fig, dpi))

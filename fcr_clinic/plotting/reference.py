@@ -1,0 +1,88 @@
+"""Per-patient figure: rotation and translation of each level against the reference intervals."""
+
+from __future__ import annotations
+
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+
+from fcr_clinic.analysis.levels import LevelResult
+from fcr_clinic.analysis.patient import PatientResult
+from fcr_clinic.analysis.reference import ReferenceInterval, reference_intervals
+
+from ._style import (BLACK, BLUE, FONT_SIZE, GREY, REFERENCE_BAND, TITLE_SIZE, new_figure, status_marker,
+                     tidy_axes)
+
+_BAND_HALF_HEIGHT = 0.32
+
+
+def _panel(ax: Axes, levels: list[LevelResult], reference: dict[str, ReferenceInterval], measure: str) -> None:
+    """One measure ('rotation' or 'translation'): a band and mean line per level, the patient's value."""
+    for row, level in enumerate(levels):
+        ref = reference.get(level.level)
+        if ref is not None:
+            low, high, mean = ((ref.rotation_low_deg, ref.rotation_high_deg, ref.rotation_mean_deg)
+                               if measure == "rotation" else
+                               (ref.translation_low, ref.translation_high, ref.translation_mean))
+            ax.fill_betweenx([row - _BAND_HALF_HEIGHT, row + _BAND_HALF_HEIGHT], low, high, color=REFERENCE_BAND,
+                             lw=0, zorder=1)
+            ax.plot([mean, mean], [row - _BAND_HALF_HEIGHT, row + _BAND_HALF_HEIGHT], color=BLUE, lw=1.4, zorder=2)
+        value = level.rotation_deg if measure == "rotation" else level.translation
+        if level.status == "failed" or value is None:
+            ax.text(0.02, row, "failed" if level.status == "failed" else "undefined", transform=ax.get_yaxis_transform(),
+                    va="center", fontsize=FONT_SIZE - 1, color=GREY, style="italic")
+            continue
+        style = status_marker(level.status, colour=BLACK)
+        ax.plot(value, row, ls="none", marker="D" if level.status == "ok" else "D", ms=6.5, mfc=style.facecolor,
+                mec=style.edgecolor, mew=0.8 if level.status == "ok" else 1.6, zorder=3)
+        if ref is None:
+            ax.text(value, row + 0.38, "no reference", ha="center", va="bottom", fontsize=FONT_SIZE - 1.5, color=GREY)
+
+
+def _legend(fig: Figure, statuses: set[str]) -> None:
+    handles = [Patch(color=REFERENCE_BAND, label="reference interval (mean ± 2 SD)"),
+               Line2D([], [], color=BLUE, lw=1.4, label="reference mean")]
+    for status in ("ok", "unreliable"):
+        if status in statuses:
+            s = status_marker(status, colour=BLACK)
+            handles.append(Line2D([], [], ls="none", marker="D", ms=6.5, mfc=s.facecolor, mec=s.edgecolor,
+                                  mew=0.8 if status == "ok" else 1.6, label=f"this patient ({status})"))
+    fig.legend(handles=handles, loc="outside lower center", ncol=len(handles), fontsize=FONT_SIZE - 0.5,
+               frameon=False)
+
+
+def plot_levels_vs_reference(result: PatientResult, reference: dict[str, ReferenceInterval] | None = None,
+                             width_in: float = 7.0) -> Figure:
+    """Rotation (°) and translation (units of d) of each level against the reference intervals.
+
+    Parameters
+    ----------
+    result : PatientResult
+        Its levels, drawn cranial at the top; ``ok`` values as filled markers, ``unreliable`` hollow,
+        ``failed`` as a word.
+    reference : reference intervals by level (default: Abbott et al. 2006, Table 5)
+    width_in : figure width in inches
+
+    Returns
+    -------
+    Figure
+    """
+    reference = reference_intervals() if reference is None else reference
+    levels = list(result.levels)
+    fig = new_figure(width_in, 1.3 + 0.42 * max(len(levels), 1))
+    axes = fig.subplots(1, 2, sharey=True)
+    for ax, measure, label in ((axes[0], "rotation", "rotation, extension → flexion (°)"),
+                               (axes[1], "translation", "translation (units of vertebral depth d)")):
+        tidy_axes(ax)
+        _panel(ax, levels, reference, measure)
+        ax.set_xlabel(label, fontsize=FONT_SIZE)
+        ax.axvline(0, color=GREY, lw=0.6, ls=":", zorder=0)
+        ax.grid(axis="x", color="#EEEEEE", lw=0.6, zorder=0)
+        ax.set_axisbelow(True)
+    axes[0].set_yticks(range(len(levels)), [lv.level for lv in levels], fontsize=FONT_SIZE)
+    axes[0].set_ylim(len(levels) - 0.5, -0.5)  # cranial level at the top, as in the spine
+    axes[0].set_title("Rotation", fontsize=TITLE_SIZE, fontweight="bold", loc="left")
+    axes[1].set_title("Translation", fontsize=TITLE_SIZE, fontweight="bold", loc="left")
+    _legend(fig, {lv.status for lv in levels})
+    return fig

@@ -1,0 +1,22 @@
+"""Test-suite configuration: Hypothesis profiles only.
+
+Profiles (select with ``HYPOTHESIS_PROFILE=<name>``; the default is ``default``):
+
+* ``default`` -- moderate example counts, no deadline (the first call of a vectorised numpy
+  routine can be slow, and timing is not what these tests check);
+* ``ci`` -- as ``default`` but derandomised, so a CI run is reproducible;
+* ``thorough`` -- many more examples, for an occasional long run.
+
+Individual tests may lower ``max_examples`` further with ``@settings``.
+"""
+
+import os
+
+from hypothesis import HealthCheck, settings
+
+_COMMON = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True)
+
+settings.register_profile("default", max_examples=100, **_COMMON)
+settings.register_profile("ci", max_examples=100, derandomize=True, **_COMMON)
+settings.register_profile("thorough", max_examples=2000, **_COMMON)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))

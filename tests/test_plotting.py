@@ -1,0 +1,147 @@
+"""Figures drawn from a patient result: what they show and that they never need a motion computed."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+import pytest
+from matplotlib.figure import Figure
+from matplotlib.image import AxesImage
+from matplotlib.patches import Ellipse
+
+from fcr_clinic.analysis.levels import LevelResult
+from fcr_clinic.analysis.patient import analyze_patient
+from fcr_clinic.plotting.level import plot_level
+from fcr_clinic.plotting.output import png_bytes, save_png
+from fcr_clinic.plotting.overlay import DISPLAY_MAX_SIDE, plot_view_overlay
+from fcr_clinic.plotting.reference import plot_levels_vs_reference
+from fcr_clinic.plotting.text import fmt
+from spine_builder import build_spine, write_patient
+
+IMAGE_SHAPE = (1800, 1100)  # rows, cols: larger than DISPLAY_MAX_SIDE, so the display copy is shrunk
+
+
+def write_images(folder, shape=IMAGE_SHAPE):
+    """Grey stand-in radiographs (the analysis only needs them for display and calibration)."""
+    rows, cols = shape
+    image = np.full((rows, cols), 90, np.uint8)
+    cv2.rectangle(image, (300, 200), (700, 1500), 160, -1)
+    for view in ("extension", "flexion"):
+        cv2.imwrite(str(folder / f"{view}.png"), image)
+
+
+@pytest.fixture(scope="module")
+def result(tmp_path_factory):
+    """L3-L4 ok (8°), L4-L5 unreliable (3°, small rotation), with radiographs, calibrated."""
+    ext, flex, _ = build_spine(flexion_deg=(8.0, 3.0))
+    folder = write_patient(tmp_path_factory.mktemp("plots") / "P1", ext, flex, mm_per_pixel=1 / 7.0)
+    write_images(folder)
+    return analyze_patient(folder)
+
+
+@pytest.fixture(scope="module")
+def landmarks_only(tmp_path_factory):
+    ext, flex, _ = build_spine()
+    return analyze_patient(write_patient(tmp_path_factory.mktemp("plots") / "P2", ext, flex))
+
+
+def with_ellipse(level: LevelResult, angle_deg: float = 90.0) -> LevelResult:
+    return dataclasses.replace(level, fcr_sd_major=0.2, fcr_sd_minor=0.05, fcr_ellipse_deg=angle_deg)
+
+
+def markers_at(ax, point):
+    return [line for line in ax.lines
+            if len(line.get_xdata()) == 1 and np.allclose([line.get_xdata()[0], line.get_ydata()[0]], point)]
+
+
+def test_every_plot_returns_a_figure(result, landmarks_only):
+    figures = [plot_view_overlay(result, "extension"), plot_view_overlay(landmarks_only, "flexion"),
+               plot_level(result.levels[0]), plot_levels_vs_reference(result)]
+    assert all(isinstance(f, Figure) for f in figures)
+
+
+def test_png_is_deterministic_and_has_no_software_stamp(result, tmp_path):
+    a = png_bytes(plot_view_overlay(result, "flexion"))
+    b = png_bytes(plot_view_overlay(result, "flexion"))
+    assert a == b and a.startswith(b"\x89PNG")
+    assert b"matplotlib" not in a.lower()
+    path = save_png(plot_level(result.levels[0]), tmp_path / "level.png")
+    assert path.read_bytes() == png_bytes(plot_level(result.levels[0]))
+
+
+def test_overlay_image_spans_full_resolution_pixels_although_shrunk(result):
+    ax = plot_view_overlay(result, "extension").axes[0]
+    (image,) = [a for a in ax.get_children() if isinstance(a, AxesImage)]
+    rows, cols = IMAGE_SHAPE
+    assert image.get_extent() == pytest.approx([-0.5, cols - 0.5, rows - 0.5, -0.5])
+    assert max(image.get_array().shape) <= DISPLAY_MAX_SIDE
+    assert ax.get_ylim()[0] > ax.get_ylim()[1]  # image y down
+
+
+@pytest.mark.parametrize("view", ["extension", "flexion"])
+def test_overlay_draws_each_fcr_at_its_place_and_not_ok_hollow(result, view):
+    ax = plot_view_overlay(result, view).axes[0]
+    for level in result.levels:
+        (marker,) = markers_at(ax, level.geometry[view].fcr_px)
+        hollow = marker.get_markerfacecolor() == "none"
+        assert hollow == (level.status != "ok"), level.level
+    assert [lv.status for lv in result.levels] == ["ok", "unreliable"]
+
+
+def test_overlay_without_radiograph_draws_landmarks_on_neutral_background(landmarks_only):
+    ax = plot_view_overlay(landmarks_only, "extension").axes[0]
+    assert not [a for a in ax.get_children() if isinstance(a, AxesImage)]
+    names = {t.get_text() for t in ax.texts}
+    assert {"L3", "L4", "L5", "L3-L4", "L4-L5"} <= names
+
+
+def test_ellipse_is_drawn_only_when_the_uncertainty_is_known(result):
+    assert not [p for p in plot_level(result.levels[0]).axes[0].patches if isinstance(p, Ellipse)]
+    level = with_ellipse(result.levels[0], angle_deg=30.0)
+    (ellipse,) = [p for p in plot_level(level).axes[0].patches if isinstance(p, Ellipse)]
+    assert ellipse.center == pytest.approx((level.fcr_x, level.fcr_y))
+    assert (ellipse.width, ellipse.height, ellipse.angle) == pytest.approx((0.4, 0.1, 30.0))
+
+
+def test_overlay_ellipse_follows_the_lower_frame_in_the_image(result):
+    levels = [with_ellipse(result.levels[0], angle_deg=90.0)] + result.levels[1:]
+    patched = dataclasses.replace(result, levels=levels)
+    ax = plot_view_overlay(patched, "extension").axes[0]
+    (ellipse,) = [p for p in ax.patches if isinstance(p, Ellipse)]
+    geometry = levels[0].geometry["extension"]
+    cranial = math.degrees(math.atan2(geometry.y_axis[1], geometry.y_axis[0]))
+    assert ellipse.angle == pytest.approx(cranial)
+    assert ellipse.width == pytest.approx(0.4 * geometry.height_px)
+
+
+def test_level_plot_shows_both_positions_and_the_numbers(result):
+    level = result.levels[0]
+    ax, panel = plot_level(level).axes
+    legend = [t.get_text() for t in panel.get_legend().get_texts()]
+    assert legend[:3] == ["L4 (lower)", "L3 in extension", "L3 in flexion"]
+    text = "\n".join(t.get_text() for t in panel.texts)
+    assert f"rotation: {fmt(level.rotation_deg, 1, '°')}" in text and "status: ok" in text
+    assert markers_at(ax, (level.fcr_x, level.fcr_y))
+
+
+def test_failed_level_plot_says_why():
+    level = LevelResult("L4-L5", "L4", "L5", "failed", ("unusable_landmarks",), "L4 corners cross")
+    texts = [t.get_text() for t in plot_level(level).axes[0].texts]
+    assert "L4-L5: failed" in texts and "L4 corners cross" in texts
+
+
+def test_reference_plot_lists_levels_cranial_first(result):
+    fig = plot_levels_vs_reference(result)
+    rotation, translation = fig.axes[:2]
+    assert [t.get_text() for t in rotation.get_yticklabels()] == ["L3-L4", "L4-L5"]
+    assert "°" in rotation.get_xlabel() and "depth" in translation.get_xlabel()
+    assert rotation.get_ylim()[0] > rotation.get_ylim()[1]
+
+
+def test_numbers_use_a_true_minus_and_dash_for_undefined():
+    assert fmt(-1.234, 2, " h") == "−1.23 h"
+    assert fmt(-0.0001, 2) == "0.00"
+    assert fmt(None, 1) == "–"
