@@ -152,26 +152,33 @@ def _cmd_phantom(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="fcr-clinic", description=__doc__.splitlines()[0] if __doc__ else None)
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--debug", action="store_true", default=argparse.SUPPRESS,
+                        help="show the full traceback of an error")
+    parser = _Parser(prog="fcr-clinic", parents=[common],
+                     description="Segmental spine kinematics from flexion/extension radiographs (rotation, finite "
+                                 "centre of rotation, translation), and 3-D rigid motion with helical axes. "
+                                 "A research tool, not a diagnostic device.",
+                     epilog="Exit codes: 0 all processed; 1 nothing could be processed (bad input); 2 usage error; "
+                            "3 a cohort finished with some patients in errors.csv.")
     parser.add_argument("--version", action="version", version=f"fcr-clinic {__version__}")
-    parser.add_argument("--debug", action="store_true", help="show the full traceback of an error")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
 
-    p = sub.add_parser("motion3d", help="rigid motion and helical axis between two 3-D marker tables")
+    p = sub.add_parser("motion3d", parents=[common], help="rigid motion and helical axis between two 3-D marker tables")
     p.add_argument("before", type=Path, help="CSV with columns marker,x,y,z (position 1)")
     p.add_argument("after", type=Path, help="CSV with columns marker,x,y,z (position 2); markers matched by name")
     p.add_argument("--out", type=Path, help="write the result as JSON here")
     p.add_argument("--plot", type=Path, help="draw markers and helical axis to this PNG")
     p.set_defaults(run=_cmd_motion3d)
 
-    p = sub.add_parser("analyze", help="analyse one patient folder: levels.csv, result.json and reports")
+    p = sub.add_parser("analyze", parents=[common], help="analyse one patient folder: levels.csv, result.json and reports")
     p.add_argument("patient_dir", type=Path, help="folder with landmarks.csv [, flexion.*, extension.*, patient.json]")
     p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
     _add_analysis_options(p)
     _add_report_options(p)
     p.set_defaults(run=_cmd_analyze)
 
-    p = sub.add_parser("cohort", help="analyse every patient of a cohort folder or manifest CSV")
+    p = sub.add_parser("cohort", parents=[common], help="analyse every patient of a cohort folder or manifest CSV")
     p.add_argument("cohort", type=Path, help="folder of patient folders, or a manifest CSV "
                                              "(patient_id,landmarks[,flexion,extension], metadata columns)")
     p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
@@ -184,11 +191,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_report_options(p)
     p.set_defaults(run=_cmd_cohort)
 
-    p = sub.add_parser("validate", help="list every problem of a patient's landmarks (exit 1 if any)")
+    p = sub.add_parser("validate", parents=[common], help="list every problem of a patient's landmarks (exit 1 if any)")
     p.add_argument("patient_dir", type=Path)
     p.set_defaults(run=_cmd_validate)
 
-    p = sub.add_parser("demo", help="run the whole pipeline on the bundled fixtures")
+    p = sub.add_parser("demo", parents=[common], help="run the whole pipeline on the bundled fixtures")
     p.add_argument("--out", type=Path, default=Path("reports"), help="output folder (default: reports/)")
     p.add_argument("--fixtures", type=Path,
                    help="fixtures folder (default: the source checkout's fixtures/; without one, a phantom "
@@ -196,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--jobs", type=int, default=1, help="worker processes (0: all cores; default 1)")
     p.set_defaults(run=_cmd_demo)
 
-    p = sub.add_parser("phantom", help="write a synthetic cohort (radiographs, landmarks, ground truth)")
+    p = sub.add_parser("phantom", parents=[common], help="write a synthetic cohort (radiographs, landmarks, ground truth)")
     p.add_argument("out", type=Path, help="cohort folder to write")
     p.add_argument("--patients", type=int, default=10, help="number of patients (default 10)")
     p.add_argument("--seed", type=int, default=0, help="random seed (same seed, same bytes)")
@@ -230,6 +237,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_FAILED
     except FcrClinicError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        if debug:
+            traceback.print_exc()
+        return EXIT_FAILED
+    except OSError as exc:  # disk full, permission denied, read-only output folder...
+        where = exc.filename or ""
+        print(f"error: {where}{': ' if where else ''}{exc.strerror or exc}", file=sys.stderr)
         if debug:
             traceback.print_exc()
         return EXIT_FAILED

@@ -6,24 +6,23 @@ from pathlib import Path
 
 from fcr_clinic.cohort.discovery import Cohort, CohortEntry, discover_cohort
 from fcr_clinic.cohort.runner import CohortResult, PatientOutcome, RunOptions, process_patient, run_cohort
-from fcr_clinic.cohort.summary import write_cohort_summary
+from fcr_clinic.cohort.summary import CohortSummary, cohort_summary, write_cohort_summary
 
 
 def run_cohort_with_outputs(cohort: Cohort, out_dir: str | Path, options: RunOptions = RunOptions()) -> CohortResult:
     """Run a cohort and write every cohort output: tables, summary, comparisons (and plots/report when enabled)."""
 
     def outputs(result: CohortResult, out: Path) -> list[Path]:
-        files = write_cohort_summary(result, out)
+        summary = cohort_summary(result)
+        files = write_cohort_summary(summary, out)
         if options.write_reports:
-            try:
-                from fcr_clinic.report import write_cohort_report
-            except ImportError:
-                return files
-            files.extend(write_cohort_report(result, out))
+            from fcr_clinic.report import write_cohort_report
+
+            files.extend(write_cohort_report(result, summary, out))
         return files
 
     return run_cohort(cohort, out_dir, options, summarise=outputs)
 
 
-__all__ = ["Cohort", "CohortEntry", "CohortResult", "PatientOutcome", "RunOptions", "discover_cohort",
+__all__ = ["CohortSummary", "cohort_summary", "Cohort", "CohortEntry", "CohortResult", "PatientOutcome", "RunOptions", "discover_cohort",
            "process_patient", "run_cohort", "run_cohort_with_outputs", "write_cohort_summary"]

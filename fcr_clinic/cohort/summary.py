@@ -12,6 +12,7 @@ No correction for multiple comparisons is applied; the table says how many tests
 from __future__ import annotations
 
 import itertools
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -105,12 +106,27 @@ def compare_groups(rows: list[dict], groups: dict[str, str]) -> list[dict]:
     return table
 
 
-def write_cohort_summary(result, out_dir: str | Path) -> list[Path]:
-    """Write summary.csv and, when there are groups, group_comparison.csv."""
-    out = Path(out_dir)
+@dataclass(frozen=True)
+class CohortSummary:
+    """The cohort statistics: summary rows (SUMMARY_COLUMNS) and group comparison rows (COMPARISON_COLUMNS)."""
+
+    summary: list[dict]
+    comparisons: list[dict]
+    groups: dict[str, str]  # patient_id -> group
+
+
+def cohort_summary(result) -> CohortSummary:
+    """Statistics of a :class:`fcr_clinic.cohort.runner.CohortResult`."""
     groups = {o.patient_id: str(o.metadata["group"]) for o in result.outcomes if o.metadata.get("group") is not None}
     rows = result.rows
-    files = [write_table(out / "summary.csv", summarise_rows(rows, groups), SUMMARY_COLUMNS)]
-    if len(set(groups.values())) >= 2:
-        files.append(write_table(out / "group_comparison.csv", compare_groups(rows, groups), COMPARISON_COLUMNS))
+    comparisons = compare_groups(rows, groups) if len(set(groups.values())) >= 2 else []
+    return CohortSummary(summarise_rows(rows, groups), comparisons, groups)
+
+
+def write_cohort_summary(summary: CohortSummary, out_dir: str | Path) -> list[Path]:
+    """Write summary.csv and, when there are groups, group_comparison.csv."""
+    out = Path(out_dir)
+    files = [write_table(out / "summary.csv", summary.summary, SUMMARY_COLUMNS)]
+    if len(set(summary.groups.values())) >= 2:
+        files.append(write_table(out / "group_comparison.csv", summary.comparisons, COMPARISON_COLUMNS))
     return files
