@@ -47,8 +47,13 @@ def _settings(args: argparse.Namespace):
 
     if args.min_rotation < 0 or args.max_scale_deviation < 0 or args.max_residual < 0:
         raise UsageError("thresholds must not be negative")
+    if args.landmark_sd_mm < 0 or (args.landmark_sd_px is not None and args.landmark_sd_px < 0) \
+            or args.uncertainty_draws < 0:
+        raise UsageError("--landmark-sd-mm, --landmark-sd-px and --uncertainty-draws must not be negative")
     return AnalysisSettings(min_rotation_deg=args.min_rotation, max_scale_deviation=args.max_scale_deviation,
-                            max_residual=args.max_residual, lenient=args.lenient)
+                            max_residual=args.max_residual, lenient=args.lenient,
+                            landmark_sd_mm=args.landmark_sd_mm, landmark_sd_px=args.landmark_sd_px,
+                            uncertainty_draws=args.uncertainty_draws)
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
@@ -103,6 +108,12 @@ def _add_analysis_options(p: argparse.ArgumentParser) -> None:
                    help="residual (units of h) above this flags high_residual (default 0.2)")
     p.add_argument("--lenient", action="store_true",
                    help="turn recoverable landmark problems into warnings and flags")
+    p.add_argument("--landmark-sd-mm", type=float, default=0.5, metavar="MM",
+                   help="landmark error model: SD of each corner coordinate in mm (default 0.5)")
+    p.add_argument("--landmark-sd-px", type=float, metavar="PX",
+                   help="the same in pixels (overrides --landmark-sd-mm; also for uncalibrated films)")
+    p.add_argument("--uncertainty-draws", type=int, default=2000, metavar="N",
+                   help="Monte Carlo draws for the uncertainty columns (0: none; default 2000)")
 
 
 def _cmd_cohort(args: argparse.Namespace) -> int:

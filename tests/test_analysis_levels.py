@@ -138,7 +138,7 @@ def test_outputs_follow_the_contract(tmp_path, spine, capsys):
     assert header[:4] == ["patient_id", "level", "upper", "lower"] and header[-3:] == ["status", "flags", "message"]
     rows = (out / "P7" / "levels.csv").read_text().splitlines()[1:]
     cells = dict(zip(header, rows[0].split(",")))
-    assert cells["fcr_sd_major"] == "" and cells["rotation_sd_deg"] == ""  # empty until the uncertainty model
+    assert float(cells["fcr_sd_major"]) >= float(cells["fcr_sd_minor"]) > 0 and float(cells["rotation_sd_deg"]) > 0
     result = json.loads((out / "P7" / "result.json").read_text())
     assert result["metadata"]["group"] == "control"
     assert len(result["inputs"]["landmarks"]["sha256"]) == 64

@@ -99,7 +99,10 @@ def test_overlay_without_radiograph_draws_landmarks_on_neutral_background(landma
 
 
 def test_ellipse_is_drawn_only_when_the_uncertainty_is_known(result):
-    assert not [p for p in plot_level(result.levels[0]).axes[0].patches if isinstance(p, Ellipse)]
+    bare = dataclasses.replace(result.levels[0], fcr_sd_major=None, fcr_sd_minor=None, fcr_ellipse_deg=None)
+    assert not [p for p in plot_level(bare).axes[0].patches if isinstance(p, Ellipse)]
+    too_wide = dataclasses.replace(result.levels[0], fcr_sd_major=40.0, fcr_sd_minor=3.0, fcr_ellipse_deg=0.0)
+    assert not [p for p in plot_level(too_wide).axes[0].patches if isinstance(p, Ellipse)]  # would hide the figure
     level = with_ellipse(result.levels[0], angle_deg=30.0)
     (ellipse,) = [p for p in plot_level(level).axes[0].patches if isinstance(p, Ellipse)]
     assert ellipse.center == pytest.approx((level.fcr_x, level.fcr_y))
@@ -107,7 +110,8 @@ def test_ellipse_is_drawn_only_when_the_uncertainty_is_known(result):
 
 
 def test_overlay_ellipse_follows_the_lower_frame_in_the_image(result):
-    levels = [with_ellipse(result.levels[0], angle_deg=90.0)] + result.levels[1:]
+    bare = [dataclasses.replace(lv, fcr_sd_major=None) for lv in result.levels[1:]]
+    levels = [with_ellipse(result.levels[0], angle_deg=90.0)] + bare
     patched = dataclasses.replace(result, levels=levels)
     ax = plot_view_overlay(patched, "extension").axes[0]
     (ellipse,) = [p for p in ax.patches if isinstance(p, Ellipse)]

@@ -149,7 +149,7 @@ def with_identifiers(result, identifiers):
 
 def test_identifiers_only_on_request(result):
     patient = with_identifiers(result, {"PatientName": "DOE^JANE", "StudyDate": "20240131"})
-    hidden = html_text(build_report_model(patient))
+    hidden = re.sub(r"data:image/png;base64,[A-Za-z0-9+/=]+", "", html_text(build_report_model(patient)))
     assert "DOE" not in hidden and "2024" not in hidden
     shown = html_text(build_report_model(patient, show_identifiers=True))
     assert "DOE, JANE" in shown and "2024-01-31" in shown

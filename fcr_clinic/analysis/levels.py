@@ -11,8 +11,9 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from fcr_clinic.analysis.frames import VertebraFrame, vertebra_frame
+from fcr_clinic.analysis.uncertainty import level_uncertainty
 from fcr_clinic.analysis.reference import ReferenceInterval, reference_intervals
-from fcr_clinic.kinematics import planar_motion
+from fcr_clinic.kinematics import PlanarMotion, planar_motion
 from fcr_clinic.landmarks.model import AI, AS, PI, PS, VERTEBRA_INDEX, VIEWS, Landmarks, level_name
 from fcr_clinic.landmarks.validation import ValidationReport
 
@@ -55,12 +56,33 @@ class AnalysisSettings:
         the same corner protocol, so a typical clinical digitisation passes and a gross error
         (a misplaced corner of ~0.2 h, ~5 mm) does not.
     lenient : recoverable landmark problems become warnings and flags instead of errors.
+    landmark_sd_mm : SD of each digitised corner coordinate, mm (the landmark error model of the
+        uncertainty columns).  Default 0.5 mm, the order of the inter-observer corner
+        reproducibility reported for the Frobin four-corner protocol; set it from your own
+        repeatability study.
+    landmark_sd_px : the same in pixels; overrides ``landmark_sd_mm`` and serves uncalibrated films.
+    uncertainty_draws : Monte Carlo draws (0: no uncertainty, columns left empty).
+    uncertainty_seed : seed of the draws (the same input gives the same numbers).
     """
 
     min_rotation_deg: float = 5.0
     max_scale_deviation: float = 0.05
     max_residual: float = 0.2
     lenient: bool = False
+    landmark_sd_mm: float = 0.5
+    landmark_sd_px: float | None = None
+    uncertainty_draws: int = 2000
+    uncertainty_seed: int = 0
+
+    def sigma_px(self, mm_per_pixel: dict[str, tuple[float, float] | None]) -> dict[str, float] | None:
+        """Per-view SD of a corner coordinate in px, or None when it cannot be known (no spacing)."""
+        if self.uncertainty_draws <= 0:
+            return None
+        if self.landmark_sd_px is not None:
+            return {view: float(self.landmark_sd_px) for view in VIEWS}
+        if not all(mm_per_pixel.get(view) for view in VIEWS):
+            return None
+        return {view: self.landmark_sd_mm / (sum(mm_per_pixel[view]) / 2) for view in VIEWS}
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -150,6 +172,62 @@ def _frame_sizes_mm(corners: np.ndarray, mm_per_pixel: tuple[float, float]) -> t
     return np.where(partial, endplate, h), np.where(partial, endplate, d)
 
 
+@dataclass(frozen=True)
+class SegmentKinematics:
+    """The numbers of a batch of levels, leading dimensions ``B`` (e.g. levels, or draws x levels).
+
+    ``motion`` is the planar motion of the upper vertebra's normalised corners from extension to
+    flexion (radians, counter-clockwise in the lower frame); ``rotation_deg`` follows the contract's
+    sign (positive in flexion); ``translation`` is in units of d; ``frames``/``upper_norm``/
+    ``lower_norm`` are per view (corners in the lower frame, units of that view's h).
+    """
+
+    motion: PlanarMotion
+    rotation_deg: np.ndarray
+    translation: np.ndarray
+    frames: dict[str, VertebraFrame]
+    upper_norm: dict[str, np.ndarray]
+    lower_norm: dict[str, np.ndarray]
+
+
+def segment_kinematics(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]) -> SegmentKinematics:
+    """Frames of the vertebrae below, normalisation per view and the motion from extension to flexion.
+
+    Parameters
+    ----------
+    upper, lower : per view, corners ``(B, 4, 2)`` in image px (AS, PS, PI, AI; NaN where missing;
+        a lower vertebra with NaN inferior corners is a superior-only reference)
+    """
+    frames, upper_norm, lower_norm, endplate_x = {}, {}, {}, {}
+    for view in VIEWS:
+        with np.errstate(invalid="ignore"):
+            frame = vertebra_frame(lower[view], above_centroid=np.nanmean(upper[view], axis=-2))
+            upper_frame = frame.to_frame(upper[view])
+            lower_frame = frame.to_frame(lower[view])
+        frames[view] = frame
+        upper_norm[view] = upper_frame / frame.height[..., None, None]
+        lower_norm[view] = lower_frame / frame.height[..., None, None]
+        endplate_x[view] = ((upper_frame[..., PI, 0] + upper_frame[..., AI, 0]) / 2) / frame.depth
+    motion = planar_motion(upper_norm["extension"], upper_norm["flexion"])  # from extension to flexion
+    return SegmentKinematics(
+        motion=motion,
+        rotation_deg=-np.degrees(motion.rotation),  # positive in flexion: minus the CCW angle (x anterior, y cranial)
+        translation=endplate_x["flexion"] - endplate_x["extension"],
+        frames=frames, upper_norm=upper_norm, lower_norm=lower_norm,
+    )
+
+
+def _uncertainty_fields(uncertainty, i: int, fcr_defined: bool) -> dict:
+    if uncertainty is None:
+        return {}
+    fields = {"rotation_sd_deg": _none_if_nan(uncertainty.rotation_sd_deg[i])}
+    if fcr_defined:
+        fields.update(fcr_sd_major=_none_if_nan(uncertainty.fcr_sd_major[i]),
+                      fcr_sd_minor=_none_if_nan(uncertainty.fcr_sd_minor[i]),
+                      fcr_ellipse_deg=_none_if_nan(uncertainty.fcr_ellipse_deg[i]))
+    return fields
+
+
 def compute_levels(
     landmarks: Landmarks,
     validation: ValidationReport,
@@ -177,22 +255,15 @@ def compute_levels(
     corners = {view: (np.stack([landmarks.corners[view][u] for u, _ in pairs]),
                       np.stack([landmarks.corners[view][l] for _, l in pairs])) for view in VIEWS}
 
-    frames: dict[str, VertebraFrame] = {}
-    upper_norm, lower_norm, endplate_x = {}, {}, {}
-    for view in VIEWS:
-        upper, lower = corners[view]
-        with np.errstate(invalid="ignore"):
-            frame = vertebra_frame(lower, above_centroid=np.nanmean(upper, axis=-2))
-            upper_frame = frame.to_frame(upper)
-            lower_frame = frame.to_frame(lower)
-        frames[view] = frame
-        upper_norm[view] = upper_frame / frame.height[:, None, None]
-        lower_norm[view] = lower_frame / frame.height[:, None, None]
-        endplate_x[view] = ((upper_frame[:, PI, 0] + upper_frame[:, AI, 0]) / 2) / frame.depth
-    # The motion runs from extension to flexion.
-    motion = planar_motion(upper_norm["extension"], upper_norm["flexion"])
-    rotation_deg = -np.degrees(motion.rotation)  # positive in flexion: minus the CCW angle (x anterior, y cranial)
-    translation = endplate_x["flexion"] - endplate_x["extension"]
+    kin = segment_kinematics({v: corners[v][0] for v in VIEWS}, {v: corners[v][1] for v in VIEWS})
+    frames, upper_norm, lower_norm, motion = kin.frames, kin.upper_norm, kin.lower_norm, kin.motion
+    rotation_deg, translation = kin.rotation_deg, kin.translation
+
+    sigma = settings.sigma_px(mm_per_pixel)
+    uncertainty = None
+    if sigma is not None:
+        uncertainty = level_uncertainty({v: corners[v][0] for v in VIEWS}, {v: corners[v][1] for v in VIEWS},
+                                        sigma, settings.uncertainty_draws, settings.uncertainty_seed)
 
     fcr_image = {v: frames[v].to_image((motion.fcr * frames[v].height[:, None])[:, None, :])[:, 0] for v in VIEWS}
     calibrated = all(mm_per_pixel.get(v) for v in VIEWS)
@@ -297,6 +368,7 @@ def compute_levels(
             translation=trans,
             translation_mm=None if trans is None else _none_if_nan(trans * d_mm[i]),
             rotation_z=rotation_z,
+            **_uncertainty_fields(uncertainty, i, fcr_defined=bool(np.all(np.isfinite(fcr)))),
             n_points=int(motion.n_points[i]),
             geometry=geometry,
         ))

@@ -36,6 +36,10 @@ TITLE_SIZE = 10.0
 #: How many standard deviations the drawn FCR ellipse spans along each semi-axis.
 ELLIPSE_SD = 1.0
 
+#: Ellipses with a larger semi-major axis (units of h) are not drawn: they would cover the whole
+#: figure (small rotations); the numbers still give their size.
+ELLIPSE_MAX_DRAWN_SD = 1.5
+
 @dataclass(frozen=True)
 class MarkerStyle:
     """How an FCR (or a value) of a level with a given status is drawn."""
@@ -77,8 +81,10 @@ def uncertainty_ellipse(centre: tuple[float, float], sd_major: float | None, sd_
     angle_deg : angle of the major axis in the drawing's data coordinates, degrees counter-clockwise
         from +x (for image coordinates with y down pass the angle of the image vector)
     scale : data units per unit of h (1 in the lower frame, h in pixels in an image)
+
+    None also when the ellipse is wider than :data:`ELLIPSE_MAX_DRAWN_SD` h (it would hide the figure).
     """
-    if sd_major is None or sd_minor is None or angle_deg is None:
+    if sd_major is None or sd_minor is None or angle_deg is None or sd_major > ELLIPSE_MAX_DRAWN_SD:
         return None
     return Ellipse(centre, width=2 * ELLIPSE_SD * sd_major * scale, height=2 * ELLIPSE_SD * sd_minor * scale,
                    angle=angle_deg, **style)

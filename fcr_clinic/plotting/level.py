@@ -15,8 +15,9 @@ from matplotlib.patches import Polygon
 from fcr_clinic.analysis.levels import LevelResult
 from fcr_clinic.landmarks.model import AI, AS, PI, PS
 
-from ._style import (BLACK, ELLIPSE_SD, EXTENSION_COLOUR, FCR_COLOUR, FLEXION_COLOUR, FONT_SIZE, GREY,
-                     LIGHT_GREY, TITLE_SIZE, new_figure, status_marker, tidy_axes, uncertainty_ellipse)
+from ._style import (BLACK, ELLIPSE_MAX_DRAWN_SD, ELLIPSE_SD, EXTENSION_COLOUR, FCR_COLOUR, FLEXION_COLOUR,
+                     FONT_SIZE, GREY, LIGHT_GREY, TITLE_SIZE, new_figure, status_marker, tidy_axes,
+                     uncertainty_ellipse)
 from .text import key_numbers
 
 _RING = [AS, PS, PI, AI]
@@ -90,7 +91,7 @@ def _legend(ax: Axes, panel: Axes, level: LevelResult) -> None:
         Line2D([], [], ls="none", marker="o", ms=style.size, mfc=style.facecolor, mec=style.edgecolor,
                label=f"FCR ({style.label})"),
     ]
-    if level.fcr_sd_major is not None:
+    if level.fcr_sd_major is not None and level.fcr_sd_major <= ELLIPSE_MAX_DRAWN_SD:
         handles.append(Line2D([], [], color=FCR_COLOUR, lw=5, alpha=0.35, label=f"FCR {ELLIPSE_SD:g}-SD ellipse"))
     panel.legend(handles=handles, loc="upper left", fontsize=FONT_SIZE - 0.5, frameon=False, borderaxespad=0)
 

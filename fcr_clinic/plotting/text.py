@@ -54,8 +54,11 @@ def key_numbers(level: LevelResult) -> list[tuple[str, str]]:
     def with_mm(dimensionless: str, mm: float | None) -> str:
         return dimensionless if mm is None else f"{dimensionless} ({fmt(mm, 1, ' mm')})"
 
-    return [
-        ("rotation", fmt(level.rotation_deg, 1, "°")),
+    rotation = fmt(level.rotation_deg, 1, "°")
+    if level.rotation_sd_deg is not None:
+        rotation += f" ± {fmt(level.rotation_sd_deg, 1, '°')} (1 SD)"
+    pairs = [
+        ("rotation", rotation),
         ("FCR x (anterior)", with_mm(fmt(level.fcr_x, 2, " h"), level.fcr_x_mm)),
         ("FCR y (cranial)", with_mm(fmt(level.fcr_y, 2, " h"), level.fcr_y_mm)),
         ("scale", fmt(level.scale, 3)),
@@ -63,3 +66,6 @@ def key_numbers(level: LevelResult) -> list[tuple[str, str]]:
         ("translation", with_mm(fmt(level.translation, 3, " d"), level.translation_mm)),
         ("status", STATUS_WORDS.get(level.status, level.status)),
     ]
+    if level.fcr_sd_major is not None and level.fcr_sd_minor is not None:
+        pairs.insert(3, ("FCR 1-SD ellipse", f"{fmt(level.fcr_sd_major, 2)} × {fmt(level.fcr_sd_minor, 2, ' h')}"))
+    return pairs

@@ -1,0 +1,166 @@
+"""The landmark error model: Monte Carlo against first-order propagation, against repeated noisy
+digitisations of phantoms, and the ellipse summary against numpy."""
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from fcr_clinic.analysis.levels import AnalysisSettings, segment_kinematics
+from fcr_clinic.analysis.patient import analyze_patient
+from fcr_clinic.analysis.uncertainty import level_uncertainty
+from fcr_clinic.cli import main
+from fcr_clinic.kinematics.uncertainty import covariance_ellipse, nan_std
+from fcr_clinic.landmarks.model import VIEWS
+from fcr_clinic.phantom import generate_spine, landmark_rows
+from spine_builder import build_spine, to_image, write_patient
+
+
+def test_covariance_ellipse_matches_numpy_eigen_decomposition():
+    rng = np.random.default_rng(1)
+    cov = np.array([[4.0, 1.5], [1.5, 1.0]])
+    samples = rng.multivariate_normal([1.0, -2.0], cov, size=(3, 5000))
+    major, minor, angle, n = covariance_ellipse(samples)
+    for k in range(3):
+        values, vectors = np.linalg.eigh(np.cov(samples[k].T))
+        assert major[k] == pytest.approx(np.sqrt(values[1]), rel=1e-12)
+        assert minor[k] == pytest.approx(np.sqrt(values[0]), rel=1e-12)
+        direction = vectors[:, 1]
+        assert abs(np.cos(angle[k]) * direction[0] + np.sin(angle[k]) * direction[1]) == pytest.approx(1, abs=1e-12)
+        assert -np.pi / 2 < angle[k] <= np.pi / 2 and n[k] == 5000
+
+
+def test_covariance_ellipse_skips_nan_draws_and_needs_three():
+    samples = np.array([[0.0, 0.0], [1.0, 0.0], [np.nan, 1.0], [0.0, 1.0]])
+    major, minor, _, n = covariance_ellipse(samples)
+    expected = np.sqrt(np.linalg.eigvalsh(np.cov(samples[[0, 1, 3]].T)))
+    assert n == 3 and (minor, major) == pytest.approx(tuple(expected))
+    assert np.isnan(covariance_ellipse(samples[:2])[0])
+    assert np.isnan(nan_std(np.array([1.0, np.nan, 2.0])))
+
+
+def _corners(ext, flex, names):
+    pairs = list(zip(names, names[1:]))
+    images = {"extension": {k: to_image(v) for k, v in ext.items()}, "flexion": {k: to_image(v) for k, v in flex.items()}}
+    upper = {v: np.stack([images[v][u] for u, _ in pairs]) for v in VIEWS}
+    lower = {v: np.stack([images[v][l] for _, l in pairs]) for v in VIEWS}
+    return upper, lower
+
+
+def _first_order(upper, lower, sigma_px, step=1e-4):
+    """Linear propagation with a numerical Jacobian of the whole measurement (an independent route)."""
+    parameters = np.concatenate([upper[v].ravel() for v in VIEWS] + [lower[v].ravel() for v in VIEWS])
+    shapes = [upper[v].shape for v in VIEWS] + [lower[v].shape for v in VIEWS]
+
+    def measure(p):
+        parts, start = [], 0
+        for shape in shapes:
+            size = int(np.prod(shape))
+            parts.append(p[start:start + size].reshape(shape))
+            start += size
+        kin = segment_kinematics(dict(zip(VIEWS, parts[:2])), dict(zip(VIEWS, parts[2:])))
+        return np.concatenate([kin.rotation_deg, kin.motion.fcr[:, 0], kin.motion.fcr[:, 1]])
+
+    base = measure(parameters)
+    jac = np.empty((base.size, parameters.size))
+    for j in range(parameters.size):
+        dp = np.zeros_like(parameters)
+        dp[j] = step
+        jac[:, j] = (measure(parameters + dp) - measure(parameters - dp)) / (2 * step)
+    return sigma_px**2 * jac @ jac.T, base.size // 3
+
+
+def test_monte_carlo_agrees_with_first_order_propagation_for_well_conditioned_levels():
+    names = ("L3", "L4", "L5")
+    ext, flex, _ = build_spine(names=names, flexion_deg=(12.0, 15.0))
+    upper, lower = _corners(ext, flex, names)
+    sigma = 3.5  # px, = 0.5 mm at 7 px/mm
+    mc = level_uncertainty(upper, lower, {v: sigma for v in VIEWS}, draws=20000, seed=3)
+    cov, n_levels = _first_order(upper, lower, sigma)
+    rotation_sd = np.sqrt(np.diag(cov)[:n_levels])
+    np.testing.assert_allclose(mc.rotation_sd_deg, rotation_sd, rtol=0.04)
+    for i in range(n_levels):
+        fcr_cov = cov[np.ix_([n_levels + i, 2 * n_levels + i], [n_levels + i, 2 * n_levels + i])]
+        values = np.sqrt(np.linalg.eigvalsh(fcr_cov))
+        assert mc.fcr_sd_major[i] == pytest.approx(values[1], rel=0.08)
+        assert mc.fcr_sd_minor[i] == pytest.approx(values[0], rel=0.08)
+
+
+def _landmarks_file(folder, patient, noise_mm):
+    folder.mkdir(parents=True, exist_ok=True)
+    rows = landmark_rows(patient, noise_mm=noise_mm)
+    (folder / "landmarks.csv").write_text(
+        "view,vertebra,corner,x,y\n" + "".join(f"{r.view},{r.vertebra},{r.corner},{r.x!r},{r.y!r}\n" for r in rows))
+    return folder
+
+
+def test_predicted_rotation_sd_matches_repeated_noisy_digitisations(tmp_path):
+    """Calibration: the spread of actual errors over re-digitisations equals the predicted SD."""
+    noise_mm = 0.5
+    errors, predicted, mahalanobis = [], [], []
+    for seed in range(200, 260):
+        patient = generate_spine(seed, "lumbar")
+        mm = float(np.mean([f.mm_per_pixel for f in patient.films.values()]))
+        settings = AnalysisSettings(min_rotation_deg=0.0, landmark_sd_px=noise_mm / mm, uncertainty_draws=400)
+        result = analyze_patient(_landmarks_file(tmp_path / str(seed), patient, noise_mm), settings)
+        for level, truth in zip(result.levels, patient.levels):
+            errors.append(level.rotation_deg - truth.rotation_deg)
+            predicted.append(level.rotation_sd_deg)
+            if level.rotation_deg > 8:  # the FCR is near-Gaussian only for clear rotations
+                angle = np.radians(level.fcr_ellipse_deg)
+                along = np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]]) @ \
+                    np.array([level.fcr_x - truth.fcr_x, level.fcr_y - truth.fcr_y])
+                mahalanobis.append((along[0] / level.fcr_sd_major) ** 2 + (along[1] / level.fcr_sd_minor) ** 2)
+    z = np.array(errors) / np.array(predicted)
+    assert z.size == 300
+    assert 0.85 < z.std(ddof=1) < 1.15  # predicted SD is neither optimistic nor pessimistic
+    assert abs(z.mean()) < 0.2
+    # squared Mahalanobis distances of the true FCR: mean 2 for a calibrated 2-D Gaussian
+    assert len(mahalanobis) > 100 and 1.3 < np.mean(mahalanobis) < 2.7
+
+
+def test_uncertainty_is_deterministic_and_can_be_switched_off(tmp_path):
+    ext, flex, _ = build_spine()
+    folder = write_patient(tmp_path / "p", ext, flex, mm_per_pixel=1 / 7.0)
+    a, b = analyze_patient(folder), analyze_patient(folder)
+    assert [lv.rotation_sd_deg for lv in a.levels] == [lv.rotation_sd_deg for lv in b.levels]
+    assert all(lv.rotation_sd_deg > 0 and lv.fcr_sd_major >= lv.fcr_sd_minor > 0 for lv in a.levels)
+    off = analyze_patient(folder, AnalysisSettings(uncertainty_draws=0))
+    assert all(lv.rotation_sd_deg is None and lv.fcr_sd_major is None for lv in off.levels)
+
+
+def test_uncertainty_scales_with_the_landmark_sd(tmp_path):
+    ext, flex, _ = build_spine()
+    folder = write_patient(tmp_path / "p", ext, flex, mm_per_pixel=1 / 7.0)
+    half = analyze_patient(folder, AnalysisSettings(landmark_sd_mm=0.25))
+    full = analyze_patient(folder, AnalysisSettings(landmark_sd_mm=0.5))
+    for h, f in zip(half.levels, full.levels):
+        assert f.rotation_sd_deg / h.rotation_sd_deg == pytest.approx(2.0, rel=0.05)
+
+
+def test_uncalibrated_films_need_landmark_sd_px(tmp_path):
+    ext, flex, _ = build_spine()
+    folder = write_patient(tmp_path / "p", ext, flex)
+    assert all(lv.rotation_sd_deg is None for lv in analyze_patient(folder).levels)
+    with_px = analyze_patient(folder, AnalysisSettings(landmark_sd_px=3.5))
+    calibrated = analyze_patient(write_patient(tmp_path / "q", ext, flex, mm_per_pixel=1 / 7.0))
+    assert [lv.rotation_sd_deg for lv in with_px.levels] == pytest.approx(
+        [lv.rotation_sd_deg for lv in calibrated.levels], rel=1e-9)
+
+
+def test_zero_rotation_has_rotation_sd_but_no_fcr_ellipse(tmp_path):
+    ext, flex, _ = build_spine(flexion_deg=(0.0, 8.0))
+    result = analyze_patient(write_patient(tmp_path / "p", ext, flex, mm_per_pixel=1 / 7.0))
+    zero = result.levels[0]
+    assert zero.fcr_x is None and zero.fcr_sd_major is None and zero.rotation_sd_deg > 0
+
+
+def test_cli_uncertainty_options(tmp_path, capsys):
+    ext, flex, _ = build_spine()
+    folder = write_patient(tmp_path / "p", ext, flex)
+    out = tmp_path / "o"
+    assert main(["analyze", str(folder), "--out", str(out), "--no-reports", "--landmark-sd-px", "2"]) == 0
+    header, first = (out / "p" / "levels.csv").read_text().splitlines()[:2]
+    row = dict(zip(header.split(","), first.split(",")))
+    assert float(row["rotation_sd_deg"]) > 0 and float(row["fcr_sd_major"]) > 0
+    assert main(["analyze", str(folder), "--landmark-sd-mm", "-1"]) == 2
