@@ -202,19 +202,30 @@ def _with_mm(dimensionless: str, mm: float | None) -> str:
     return dimensionless if mm is None else f"{dimensionless} ({fmt(mm, 1, ' mm')})"
 
 
+def _with_sd(value: float | None, sd: float | None, digits: int) -> str:
+    return fmt(value, digits) if value is None or sd is None else f"{fmt(value, digits)} ± {fmt(sd, digits)}"
+
+
+def _ellipse_text(level: LevelResult) -> str:
+    if level.fcr_sd_major is None or level.fcr_sd_minor is None:
+        return "–"
+    return f"{fmt(level.fcr_sd_major, 2)}×{fmt(level.fcr_sd_minor, 2)}"
+
+
 def _numbers_table(levels: list[LevelResult]) -> Table:
-    columns = ("Level", "Rotation (°)", "FCR x, y (h)", "FCR x, y (mm)", "Scale", "Residual (h)",
-               "Translation (d)", "Translation (mm)", "Status")
+    columns = ("Level", "Rotation ± SD (°)", "FCR x, y (h)", "FCR 1-SD (h)", "FCR x, y (mm)", "Scale",
+               "Residual (h)", "Translation (d)", "Translation (mm)", "Status")
     rows = tuple((
-        lv.level, fmt(lv.rotation_deg, 1),
+        lv.level, _with_sd(lv.rotation_deg, lv.rotation_sd_deg, 1),
         "–" if lv.fcr_x is None else f"{fmt(lv.fcr_x, 2)}, {fmt(lv.fcr_y, 2)}",
+        _ellipse_text(lv),
         "–" if lv.fcr_x_mm is None else f"{fmt(lv.fcr_x_mm, 1)}, {fmt(lv.fcr_y_mm, 1)}",
         fmt(lv.scale, 3), fmt(lv.residual, 3), fmt(lv.translation, 3), fmt(lv.translation_mm, 1),
         STATUS_WORDS.get(lv.status, lv.status),
     ) for lv in levels)
-    return Table(columns, rows, widths=(0.8, 0.9, 1.15, 1.15, 0.7, 0.85, 1.0, 1.0, 0.95),
+    return Table(columns, rows, widths=(0.6, 1.0, 1.0, 1.05, 1.0, 0.55, 0.7, 0.85, 0.9, 0.85),
                  row_status=tuple(lv.status for lv in levels),
-                 numeric=(False, True, True, True, True, True, True, True, False))
+                 numeric=(False, True, True, True, True, True, True, True, True, False))
 
 
 def _flag_lines(flags: tuple[str, ...]) -> str:
@@ -232,12 +243,24 @@ def _flags_table(levels: list[LevelResult]) -> Table:
                  row_status=tuple(lv.status for lv in levels))
 
 
+def _uncertainty_note(result: PatientResult) -> str:
+    settings = result.settings
+    if not any(lv.rotation_sd_deg is not None for lv in result.levels):
+        return ("Uncertainties were not computed (no pixel spacing and no --landmark-sd-px, or "
+                "--uncertainty-draws 0).")
+    sd = (f"{settings.landmark_sd_px:g} px" if settings.landmark_sd_px is not None
+          else f"{settings.landmark_sd_mm:g} mm")
+    return (f"± SD and the FCR 1-SD ellipse (semi-axes, h) assume an SD of {sd} for each corner coordinate, "
+            f"propagated by {settings.uncertainty_draws} Monte Carlo draws.")
+
+
 def _levels_section(result: PatientResult) -> Section:
     return Section("Results per level", (
         _numbers_table(result.levels),
         Paragraph("Rotation from extension to flexion, positive in flexion. FCR: finite centre of rotation in the "
                   "frame of the lower vertebra, x anterior, y cranial, in units of its height h. Translation in "
-                  "units of its depth d, flexion minus extension. Scale 1 and residual 0 for a rigid motion.", "small"),
+                  "units of its depth d, flexion minus extension. Scale 1 and residual 0 for a rigid motion. "
+                  + _uncertainty_note(result), "small"),
         _flags_table(result.levels),
     ))
 
