@@ -167,7 +167,7 @@ def plot_cohort_measure(rows: list[dict], groups: dict[str, str], summary_rows: 
     tidy_axes(ax)
     index = _summary_index(summary_rows)
     band, slot = 0.84, 0.84 / k
-    right = blended_transform_factory(ax.transAxes, ax.transData)
+    right = left = blended_transform_factory(ax.transAxes, ax.transData)
     any_unreliable, any_reference = False, False
     for i, level in enumerate(levels):
         ref = reference.get(level)
@@ -178,8 +178,8 @@ def plot_cohort_measure(rows: list[dict], groups: dict[str, str], summary_rows: 
             ax.plot([mean, mean], [i - band / 2, i + band / 2], color=BLUE, lw=1.2, zorder=1)
             any_reference = True
         else:
-            ax.text(0.005, i - band / 2, "no reference", transform=blended_transform_factory(ax.transAxes, ax.transData),
-                    ha="left", va="top", fontsize=FONT_SIZE - 2, color=GREY, style="italic")
+            ax.text(0.005, i - band / 2, "no reference", transform=left, ha="left", va="top",
+                    fontsize=FONT_SIZE - 2, color=GREY, style="italic")
         if i:
             ax.axhline(i - 0.5, color=LIGHT_GREY, lw=0.6, zorder=0)
         level_rows = [row for row in rows if row["level"] == level]

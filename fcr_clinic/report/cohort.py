@@ -96,12 +96,13 @@ def _cohort_section(result, summary) -> Section:
              ("With errors (not processed)", str(n_errors)),
              ("Levels analysed", f"{len(rows)} ({', '.join(_levels(summary)) or 'none'})")]
     if names:
-        per_group = Counter(summary.groups.values())
-        text = ", ".join(f"{g}: {_plural(per_group[g], 'patient')}" for g in names)
-        ungrouped = sum(o.patient_id not in summary.groups for o in result.outcomes)
+        processed = [o.patient_id for o in result.outcomes if o.processed]
+        per_group = Counter(summary.groups[p] for p in processed if p in summary.groups)
+        text = ", ".join(f"{g}: {per_group[g]}" for g in names)
+        ungrouped = sum(p not in summary.groups for p in processed)
         if ungrouped:
-            text += f"; {_plural(ungrouped, 'patient')} without a group (in 'all' only)"
-        pairs.append(("Groups", text))
+            text += f"; {ungrouped} without a group (in 'all' only)"
+        pairs.append(("Groups (processed)", text))
     else:
         pairs.append(("Groups", "none (no 'group' in participants.csv, the manifest or patient.json)"))
     blocks: list[Block] = [Table(("", ""), tuple(pairs), widths=(1.0, 2.6))]
@@ -178,7 +179,7 @@ def _summary_table(summary) -> Table:
             statuses.append("" if n_ok else "failed")
     return Table(("Level", "Group", "n ok",
                   *(f"{name} ({unit})" for _, name, unit, _ in REPORT_MEASURES)),
-                 tuple(rows), widths=(0.5, 0.65, 0.6, 1.33, 1.33, 1.33, 1.33),
+                 tuple(rows), widths=(0.5, 0.65, 0.72, 1.3, 1.3, 1.3, 1.3),
                  row_status=tuple(statuses), numeric=(False, False, True, True, True, True, True))
 
 
@@ -213,7 +214,8 @@ def _comparison_section(summary) -> Section:
                                     c["group_a"], c["group_b"]))
     n_tests = sum((c.get("welch_p") is not None) + (c.get("mannwhitney_p") is not None) for c in comparisons)
     note = Paragraph(
-        f"No correction for multiple comparisons is applied. This table holds {_plural(len(comparisons), 'comparison')} "
+        "No correction for multiple comparisons is applied. "
+        f"This table holds {_plural(len(comparisons), 'comparison')} "
         f"with {_plural(n_tests, 'p-value')} (Welch's t-test and the Mann-Whitney U test, two-sided, over ok levels); "
         f"group_comparison.csv holds {_plural(len(summary.comparisons), 'comparison')} over all measures. "
         "At a 0.05 threshold about 1 in 20 tests is expected to come out 'significant' by chance alone.", "note")
@@ -251,7 +253,8 @@ def _figures_section(images: dict[str, Image]) -> Section:
     if "cohort_translation.png" in images:
         blocks.insert(2, Paragraph(REFERENCE_TRANSLATION_NOTE, "note"))
     if not blocks:
-        return Section("Plots", (Paragraph("No plots: no level was analysed."),))
+        why = "every level failed" if "cohort_status.png" in images else "no level was analysed"
+        return Section("Plots", (Paragraph(f"No plots of the measures: {why}."),))
     blocks.append(Paragraph(f"Reference intervals: {REFERENCE_CITATION}. Below the interval is what that paper "
                             "calls segmental rigidity, above it segmental instability.", "small"))
     return Section("Plots", tuple(blocks))
@@ -327,16 +330,22 @@ def _software_section_cohort(settings: AnalysisSettings | None) -> Section:
 
 # ----------------------------------------------------------------------------- figures
 def cohort_figures(result, summary) -> list[Image]:
-    """The cohort figures as report images, named by their file name (none when no level was analysed)."""
+    """The cohort figures as report images, named by their file name.
+
+    None when no level was analysed; only the status overview when every level failed.
+    """
     rows, groups, table = result.rows, summary.groups, summary.summary
     if not rows:
         return []
     split = "by group" if _group_names(summary) else "for the whole cohort"
     ungrouped = " ('no group': patients without one)" if NO_GROUP in categories(rows, groups) else ""
+    status = Image("cohort_status.png", png_bytes(plot_cohort_status(table)),
+                   "Status of each level: ok (solid), unreliable (hatched), failed (cross-hatched).",
+                   "number of ok, unreliable and failed levels per level")
+    if all(row["status"] == "failed" for row in rows):
+        return [status]  # no value to draw
     return [
-        Image("cohort_status.png", png_bytes(plot_cohort_status(table)),
-              "Status of each level: ok (solid), unreliable (hatched), failed (cross-hatched).",
-              "number of ok, unreliable and failed levels per level"),
+        status,
         Image("cohort_rotation.png", png_bytes(plot_cohort_measure(rows, groups, table, "rotation_deg")),
               f"Rotation from extension to flexion per level {split}{ungrouped}: one point per patient (filled: ok, "
               "hollow: unreliable; failed levels counted at the right); box from the first to the third quartile "
