@@ -42,6 +42,11 @@ FLAG_DESCRIPTIONS = {
 }
 
 
+#: Flags that make a level ``unreliable`` (the others only inform).
+UNRELIABLE_FLAGS = frozenset({"small_rotation", "paradoxical_motion", "scale_out_of_range", "high_residual",
+                              "missing_landmarks"})
+
+
 @dataclass(frozen=True)
 class AnalysisSettings:
     """Thresholds of the per-level flags.
@@ -336,8 +341,7 @@ def compute_levels(
                 outside |= not (ref.translation_low <= trans <= ref.translation_high)
             if outside:
                 flags.append("outside_reference_range")
-        unreliable = bool(set(flags) & {"small_rotation", "paradoxical_motion", "scale_out_of_range",
-                                        "high_residual", "missing_landmarks"})
+        unreliable = bool(set(flags) & UNRELIABLE_FLAGS)
         fcr = motion.fcr[i]
         geometry = {}
         for view in VIEWS:

@@ -18,7 +18,7 @@ def run_cohort_with_outputs(cohort: Cohort, out_dir: str | Path, options: RunOpt
         if options.write_reports:
             from fcr_clinic.report import write_cohort_report
 
-            files.extend(write_cohort_report(result, summary, out))
+            files.extend(write_cohort_report(result, summary, out, settings=options.settings))
         return files
 
     return run_cohort(cohort, out_dir, options, summarise=outputs)

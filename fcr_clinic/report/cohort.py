@@ -13,7 +13,6 @@ import os
 import platform
 from collections import Counter
 from pathlib import Path
-from types import SimpleNamespace
 
 from fcr_clinic import __version__
 from fcr_clinic.analysis.levels import AnalysisSettings
@@ -26,7 +25,7 @@ from fcr_clinic.plotting.text import flag_words, fmt
 
 from .html import write_html
 from .model import DISCLAIMER, Block, BulletList, Image, ImageRow, Paragraph, ReportModel, Section, Table
-from .model import _method_section, _software_section
+from .model import method_section, software_section
 from .pdf import write_pdf
 
 TITLE = "Segmental motion report: cohort, flexion / extension radiographs"
@@ -298,7 +297,7 @@ def _warnings_section(result, max_rows: int | None) -> Section | None:
 def _method_section_cohort(settings: AnalysisSettings | None) -> Section:
     # The patient report's method text only reads ``settings`` from its result.
     stated = settings if settings is not None else AnalysisSettings()
-    patient = _method_section(SimpleNamespace(settings=stated))
+    patient = method_section(stated)
     cohort = (
         "Cohort: every patient is analysed on its own as above; the tables and plots pool their levels. A patient "
         "that cannot be processed is listed under 'Patients with errors' and in errors.csv.",
@@ -320,7 +319,7 @@ def _method_section_cohort(settings: AnalysisSettings | None) -> Section:
 
 def _software_section_cohort(settings: AnalysisSettings | None) -> Section:
     stated = settings if settings is not None else AnalysisSettings()
-    section = _software_section(SimpleNamespace(settings=stated))
+    section = software_section(stated)
     if settings is not None:
         return section
     table = section.blocks[0]
@@ -398,7 +397,8 @@ def build_cohort_report_model(result, summary, settings: AnalysisSettings | None
         _method_section_cohort(settings),
         _software_section_cohort(settings),
     ]
-    return ReportModel(title=TITLE, patient_id=f"cohort ({_plural(len(result.outcomes), 'patient')})",
+    return ReportModel(title=TITLE, patient_id="cohort",
+                       subtitle=f"Cohort of {_plural(len(result.outcomes), 'patient')}",
                        disclaimer=DISCLAIMER,
                        software=f"fcr_clinic {__version__} (Python {platform.python_version()})",
                        sections=tuple(s for s in sections if s is not None))

@@ -122,7 +122,7 @@ def html_text(model: ReportModel) -> str:
 <body>
 <header>
 <h1>{_e(model.title)}</h1>
-<p class="patient">Patient {_e(model.patient_id)}</p>
+<p class="patient">{_e(model.subtitle)}</p>
 <p class="disclaimer">{_e(model.disclaimer)}</p>
 </header>
 {body}

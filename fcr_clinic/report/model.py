@@ -14,7 +14,7 @@ from typing import Union
 import matplotlib
 
 from fcr_clinic import __version__
-from fcr_clinic.analysis.levels import LevelResult
+from fcr_clinic.analysis.levels import AnalysisSettings, LevelResult
 from fcr_clinic.analysis.patient import PatientResult, ViewImage, software_versions
 from fcr_clinic.analysis.reference import REFERENCE_CITATION, REFERENCE_TRANSLATION_NOTE, reference_intervals
 from fcr_clinic.landmarks.model import VIEWS
@@ -104,7 +104,8 @@ class ReportModel:
     """Everything a report shows, as plain data."""
 
     title: str
-    patient_id: str
+    patient_id: str  # identifies the report in its footer and metadata
+    subtitle: str
     disclaimer: str
     software: str
     sections: tuple[Section, ...]
@@ -346,8 +347,8 @@ def _warnings_section(result: PatientResult) -> Section:
     return Section("Warnings", (BulletList(tuple(str(w) for w in result.warnings)),))
 
 
-def _method_section(result: PatientResult) -> Section:
-    settings = result.settings
+def method_section(settings: AnalysisSettings) -> Section:
+    """The method and conventions, stating the settings used."""
     return Section("Method and conventions", (BulletList((
         "Motion: from the extension radiograph to the flexion radiograph, for each motion segment (upper vertebra "
         "relative to the one below), from the four corners of each vertebral body (Frobin et al.).",
@@ -370,11 +371,12 @@ def _method_section(result: PatientResult) -> Section:
     )),))
 
 
-def _software_section(result: PatientResult) -> Section:
+def software_section(settings: AnalysisSettings) -> Section:
+    """Software versions and the settings used."""
     versions = dict(software_versions(), matplotlib=matplotlib.__version__)
     return Section("Software and settings", (_key_value_table([
         ("Software", ", ".join(f"{name} {version}" for name, version in versions.items())),
-        ("Settings", ", ".join(f"{name} = {value}" for name, value in result.settings.to_dict().items())),
+        ("Settings", ", ".join(f"{name} = {value}" for name, value in settings.to_dict().items())),
     ]),))
 
 
@@ -400,10 +402,10 @@ def build_report_model(result: PatientResult, show_identifiers: bool = False) ->
         _level_figures_section(result),
         _calibration_section(result),
         _warnings_section(result),
-        _method_section(result),
-        _software_section(result),
+        method_section(result.settings),
+        software_section(result.settings),
     )
     return ReportModel(title="Segmental motion report: flexion / extension radiographs",
-                       patient_id=result.patient_id, disclaimer=DISCLAIMER,
+                       patient_id=result.patient_id, subtitle=f"Patient {result.patient_id}", disclaimer=DISCLAIMER,
                        software=f"fcr_clinic {__version__} (Python {platform.python_version()})",
                        sections=sections)

@@ -144,7 +144,7 @@ class _PdfLayout:
         self.new_page()
         self.lines(wrap(self.model.title, self.width_in, 15, bold=True), 15, bold=True)
         self.space(0.04)
-        self.lines([f"Patient {self.model.patient_id}"], 11, color=MUTED)
+        self.lines([self.model.subtitle], 11, color=MUTED)
         self.space(0.12)
         self.lines(wrap(self.model.disclaimer, self.width_in - 0.3, BODY_PT + 0.5, bold=True), BODY_PT + 0.5,
                    bold=True, fill=DISCLAIMER_FILL, pad_in=0.12)
@@ -177,6 +177,7 @@ class _PdfLayout:
     def bullets(self, block: BulletList) -> None:
         for item in block.items:
             lines = wrap(item, self.width_in - 0.2, BODY_PT)
+            self.ensure(len(lines) * BODY_PT * LINE * PT)  # never a bullet alone at the foot of a page
             self.lines(["•"], BODY_PT)
             self.cursor.y_in -= BODY_PT * LINE * PT
             self.lines(lines, BODY_PT, indent_in=0.18)
