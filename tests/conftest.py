@@ -1,6 +1,7 @@
 """Test-suite configuration: Hypothesis profiles only.
 
-Profiles (select with ``HYPOTHESIS_PROFILE=<name>``; the default is ``default``):
+Profiles (select with ``HYPOTHESIS_PROFILE=<name>``; the default is ``default``, or ``ci`` when the
+environment variable ``CI`` is set):
 
 * ``default`` -- moderate example counts, no deadline (the first call of a vectorised numpy
   routine can be slow, and timing is not what these tests check);
@@ -19,4 +20,5 @@ _COMMON = dict(deadline=None, suppress_health_check=[HealthCheck.too_slow], prin
 settings.register_profile("default", max_examples=100, **_COMMON)
 settings.register_profile("ci", max_examples=100, derandomize=True, **_COMMON)
 settings.register_profile("thorough", max_examples=2000, **_COMMON)
-settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "default"))
+# CI sets CI=true: derandomised there, so a submission's CI result does not depend on luck.
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci" if os.environ.get("CI") else "default"))
