@@ -56,6 +56,7 @@ class PatientResult:
     images: dict[str, ViewImage]
     warnings: list[Problem] = field(default_factory=list)
     spacing_message: str = ""
+    input_files: dict[str, dict | None] = field(default_factory=dict)  # landmarks, patient_json: path + sha256
 
     def rows(self) -> list[dict]:
         return [level.row(self.patient_id) for level in self.levels]
@@ -71,8 +72,7 @@ class PatientResult:
             "software": software_versions(),
             "inputs": {
                 "folder": str(self.folder),
-                "landmarks": {"path": str(self.landmarks.source), "sha256": sha256_of(self.landmarks.source)},
-                "patient_json": _hash_entry(self.folder / "patient.json") if self.folder else None,
+                **self.input_files,
                 "images": {view: image.to_dict() for view, image in self.images.items()},
                 "spacing_comparison": self.spacing_message,
             },
@@ -194,6 +194,9 @@ def analyze_patient(patient: str | Path | PatientInput, settings: AnalysisSettin
     if not levels:
         raise InputError(Problem(str(landmarks.source), "no motion segment: no two adjacent vertebrae are digitised "
                                                         "in both views", field="vertebra"))
+    input_files = {"landmarks": _hash_entry(patient.landmarks),
+                   "patient_json": _hash_entry(patient.folder / "patient.json") if patient.folder else None}
     return PatientResult(patient_id=patient.patient_id, folder=patient.folder or patient.landmarks.parent,
                          metadata=patient.metadata, landmarks=landmarks, levels=levels, settings=settings,
-                         images=images, warnings=warnings, spacing_message=comparison.message)
+                         images=images, warnings=warnings, spacing_message=comparison.message,
+                         input_files=input_files)
