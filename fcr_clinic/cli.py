@@ -70,6 +70,9 @@ def _cmd_analyze(args: argparse.Namespace) -> int:
         written += write_patient_report(result, args.out, show_identifiers=args.show_identifiers)
     _print_levels(result)
     print(f"wrote {', '.join(str(p) for p in written)}")
+    if all(level.status == "failed" for level in result.levels):
+        print(f"error: {result.landmarks.source}: no level could be computed", file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_OK
 
 
@@ -100,20 +103,23 @@ def _cmd_validate(args: argparse.Namespace) -> int:
 
 
 def _add_analysis_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--min-rotation", type=float, default=5.0, metavar="DEG",
-                   help="below this |rotation| a level is unreliable (default 5)")
-    p.add_argument("--max-scale-deviation", type=float, default=0.05, metavar="X",
-                   help="|scale - 1| above this flags scale_out_of_range (default 0.05)")
-    p.add_argument("--max-residual", type=float, default=0.2, metavar="H",
-                   help="residual (units of h) above this flags high_residual (default 0.2)")
+    from fcr_clinic.analysis.levels import AnalysisSettings
+
+    default = AnalysisSettings()
+    p.add_argument("--min-rotation", type=float, default=default.min_rotation_deg, metavar="DEG",
+                   help=f"below this |rotation| a level is unreliable (default {default.min_rotation_deg:g})")
+    p.add_argument("--max-scale-deviation", type=float, default=default.max_scale_deviation, metavar="X",
+                   help=f"|scale - 1| above this flags scale_out_of_range (default {default.max_scale_deviation:g})")
+    p.add_argument("--max-residual", type=float, default=default.max_residual, metavar="H",
+                   help=f"residual (units of h) above this flags high_residual (default {default.max_residual:g})")
     p.add_argument("--lenient", action="store_true",
                    help="turn recoverable landmark problems into warnings and flags")
-    p.add_argument("--landmark-sd-mm", type=float, default=0.5, metavar="MM",
-                   help="landmark error model: SD of each corner coordinate in mm (default 0.5)")
+    p.add_argument("--landmark-sd-mm", type=float, default=default.landmark_sd_mm, metavar="MM",
+                   help=f"landmark error model: SD of each corner coordinate in mm (default {default.landmark_sd_mm:g})")
     p.add_argument("--landmark-sd-px", type=float, metavar="PX",
                    help="the same in pixels (overrides --landmark-sd-mm; also for uncalibrated films)")
-    p.add_argument("--uncertainty-draws", type=int, default=2000, metavar="N",
-                   help="Monte Carlo draws for the uncertainty columns (0: none; default 2000)")
+    p.add_argument("--uncertainty-draws", type=int, default=default.uncertainty_draws, metavar="N",
+                   help=f"Monte Carlo draws for the uncertainty columns (0: none; default {default.uncertainty_draws})")
 
 
 def _cmd_cohort(args: argparse.Namespace) -> int:
@@ -133,7 +139,7 @@ def _cmd_cohort(args: argparse.Namespace) -> int:
         print(f"error: {error['patient_id']}: {error['file']}: {error['message']}", file=sys.stderr)
     if n_done == 0:
         return EXIT_FAILED
-    return EXIT_PARTIAL if n_done < n_total else EXIT_OK
+    return EXIT_PARTIAL if result.errors else EXIT_OK
 
 
 def _add_report_options(p: argparse.ArgumentParser) -> None:

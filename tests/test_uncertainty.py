@@ -75,7 +75,8 @@ def test_monte_carlo_agrees_with_first_order_propagation_for_well_conditioned_le
     ext, flex, _ = build_spine(names=names, flexion_deg=(12.0, 15.0))
     upper, lower = _corners(ext, flex, names)
     sigma = 3.5  # px, = 0.5 mm at 7 px/mm
-    mc = level_uncertainty(upper, lower, {v: sigma for v in VIEWS}, draws=20000, seed=3)
+    frames = segment_kinematics(upper, lower).frames
+    mc = level_uncertainty(upper, lower, frames, {v: sigma for v in VIEWS}, draws=20000, seed=3)
     cov, n_levels = _first_order(upper, lower, sigma)
     rotation_sd = np.sqrt(np.diag(cov)[:n_levels])
     np.testing.assert_allclose(mc.rotation_sd_deg, rotation_sd, rtol=0.04)

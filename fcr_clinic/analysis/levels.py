@@ -6,6 +6,7 @@ All levels of a patient are computed in one batched call of the kinematics.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
@@ -30,8 +31,10 @@ FLAG_DESCRIPTIONS = {
     "scale_out_of_range": "the fitted scale differs from 1 by more than allowed: the motion was not rigid "
                           "(digitisation error or a change of projection)",
     "high_residual": "the least-squares residual is high: the corners do not move as one rigid body",
-    "paradoxical_motion": "negative rotation beyond the minimum: the upper vertebra extended going into "
-                          "flexion (are the views swapped?)",
+    "paradoxical_motion": "negative rotation: the upper vertebra extended relative to the lower going into "
+                          "flexion (seen at lower lumbar levels; if at every level, the views may be swapped)",
+    "views_swapped": "every level rotates negatively beyond the minimum: the flexion and extension views look "
+                     "swapped",
     "missing_landmarks": "computed from fewer than four corners of the upper vertebra",
     "partial_reference": "the lower vertebra has only its superior corners: its endplate defines the frame",
     "uncalibrated": "no pixel spacing: millimetre values are empty",
@@ -43,8 +46,13 @@ FLAG_DESCRIPTIONS = {
 
 
 #: Flags that make a level ``unreliable`` (the others only inform).
-UNRELIABLE_FLAGS = frozenset({"small_rotation", "paradoxical_motion", "scale_out_of_range", "high_residual",
+UNRELIABLE_FLAGS = frozenset({"small_rotation", "views_swapped", "scale_out_of_range", "high_residual",
                               "missing_landmarks"})
+
+#: Below this |rotation| the FCR is left empty (undefined): it would lie hundreds of vertebral
+#: heights away (|v| / (2 sin(theta/2))) and carries no information; such levels are
+#: ``small_rotation`` anyway.
+MIN_FCR_ROTATION_DEG = 0.1
 
 
 @dataclass(frozen=True)
@@ -56,10 +64,12 @@ class AnalysisSettings:
     min_rotation_deg : below this |rotation| a level is ``unreliable`` (``small_rotation``);
         5° after Pearcy & Bogduk and clinical practice.
     max_scale_deviation : ``|scale - 1|`` above this flags ``scale_out_of_range``.
-    max_residual : residual (units of h) above this flags ``high_residual``.  Default 0.2, about 2.5
-        times the mean residual 0.0775 that McCane et al. report for 32 clinical L2 segments with
-        the same corner protocol, so a typical clinical digitisation passes and a gross error
-        (a misplaced corner of ~0.2 h, ~5 mm) does not.
+    max_residual : residual (units of h) above this flags ``high_residual``.  Default 0.15 h: McCane
+        et al. report a mean residual of 0.0775 for 32 clinical L2 segments with the same corner
+        protocol, which corresponds to a corner noise of about 0.028 h per coordinate; at that noise
+        0.15 h is the 99th percentile of the residual (simulated), while a single corner misplaced
+        by delta raises the residual by delta / sqrt(2), so one corner off by more than ~0.21 h
+        (about 6 mm on a lumbar body) is flagged on its own.
     lenient : recoverable landmark problems become warnings and flags instead of errors.
     landmark_sd_mm : SD of each digitised corner coordinate, mm (the landmark error model of the
         uncertainty columns).  Default 0.5 mm, the order of the inter-observer corner
@@ -72,22 +82,24 @@ class AnalysisSettings:
 
     min_rotation_deg: float = 5.0
     max_scale_deviation: float = 0.05
-    max_residual: float = 0.2
+    max_residual: float = 0.15
     lenient: bool = False
     landmark_sd_mm: float = 0.5
     landmark_sd_px: float | None = None
     uncertainty_draws: int = 2000
     uncertainty_seed: int = 0
 
-    def sigma_px(self, mm_per_pixel: dict[str, tuple[float, float] | None]) -> dict[str, float] | None:
-        """Per-view SD of a corner coordinate in px, or None when it cannot be known (no spacing)."""
+    def landmark_sd(self, mm_per_pixel: dict[str, tuple[float, float] | None]) -> dict[str, float] | None:
+        """Per-view SD of a corner coordinate in the units the geometry is measured in (mm when both
+        views are calibrated, else px), or None when it cannot be known or is switched off."""
         if self.uncertainty_draws <= 0:
             return None
+        calibrated = all(mm_per_pixel.get(view) for view in VIEWS)
         if self.landmark_sd_px is not None:
-            return {view: float(self.landmark_sd_px) for view in VIEWS}
-        if not all(mm_per_pixel.get(view) for view in VIEWS):
-            return None
-        return {view: self.landmark_sd_mm / (sum(mm_per_pixel[view]) / 2) for view in VIEWS}
+            # px -> mm with the mean of row and column spacing (exact for square pixels)
+            return {view: float(self.landmark_sd_px) * (sum(mm_per_pixel[view]) / 2 if calibrated else 1.0)
+                    for view in VIEWS}
+        return {view: float(self.landmark_sd_mm) for view in VIEWS} if calibrated else None
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -162,21 +174,6 @@ def _none_if_nan(value) -> float | None:
     return value if np.isfinite(value) else None
 
 
-def _lengths_mm(corners: np.ndarray, a: int, b: int, mm_per_pixel: tuple[float, float]) -> np.ndarray:
-    row, col = mm_per_pixel
-    delta = corners[..., a, :] - corners[..., b, :]
-    return np.hypot(delta[..., 0] * col, delta[..., 1] * row)
-
-
-def _frame_sizes_mm(corners: np.ndarray, mm_per_pixel: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """h and d in mm (anisotropic pixels measured per axis), same rules as vertebra_frame."""
-    partial = np.all(np.isnan(corners[..., [PI, AI], :]), axis=(-2, -1))
-    endplate = _lengths_mm(corners, AS, PS, mm_per_pixel)
-    h = (_lengths_mm(corners, AS, AI, mm_per_pixel) + _lengths_mm(corners, PS, PI, mm_per_pixel)) / 2
-    d = (endplate + _lengths_mm(corners, AI, PI, mm_per_pixel)) / 2
-    return np.where(partial, endplate, h), np.where(partial, endplate, d)
-
-
 @dataclass(frozen=True)
 class SegmentKinematics:
     """The numbers of a batch of levels, leading dimensions ``B`` (e.g. levels, or draws x levels).
@@ -205,7 +202,8 @@ def segment_kinematics(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray
     """
     frames, upper_norm, lower_norm, endplate_x = {}, {}, {}, {}
     for view in VIEWS:
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore"), warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows are failed levels, reported as such
             frame = vertebra_frame(lower[view], above_centroid=np.nanmean(upper[view], axis=-2))
             upper_frame = frame.to_frame(upper[view])
             lower_frame = frame.to_frame(lower[view])
@@ -259,25 +257,36 @@ def compute_levels(
         return []
     corners = {view: (np.stack([landmarks.corners[view][u] for u, _ in pairs]),
                       np.stack([landmarks.corners[view][l] for _, l in pairs])) for view in VIEWS}
-
-    kin = segment_kinematics({v: corners[v][0] for v in VIEWS}, {v: corners[v][1] for v in VIEWS})
+    calibrated = all(mm_per_pixel.get(v) for v in VIEWS)
+    # Geometry is measured in physical units when the spacing is known (so non-square pixels are
+    # handled), else in pixels; normalisation by h makes the two the same for square pixels.
+    to_work = {v: np.array([mm_per_pixel[v][1], mm_per_pixel[v][0]]) if calibrated else np.ones(2) for v in VIEWS}
+    upper_work = {v: corners[v][0] * to_work[v] for v in VIEWS}
+    lower_work = {v: corners[v][1] * to_work[v] for v in VIEWS}
+    kin = segment_kinematics(upper_work, lower_work)
     frames, upper_norm, lower_norm, motion = kin.frames, kin.upper_norm, kin.lower_norm, kin.motion
     rotation_deg, translation = kin.rotation_deg, kin.translation
+    fcr = np.where((np.abs(rotation_deg) < MIN_FCR_ROTATION_DEG)[:, None], np.nan, motion.fcr)
 
-    sigma = settings.sigma_px(mm_per_pixel)
+    sigma = settings.landmark_sd(mm_per_pixel)
     uncertainty = None
     if sigma is not None:
-        uncertainty = level_uncertainty({v: corners[v][0] for v in VIEWS}, {v: corners[v][1] for v in VIEWS},
-                                        sigma, settings.uncertainty_draws, settings.uncertainty_seed)
+        uncertainty = level_uncertainty(upper_work, lower_work, frames, sigma, settings.uncertainty_draws,
+                                        settings.uncertainty_seed)
 
-    fcr_image = {v: frames[v].to_image((motion.fcr * frames[v].height[:, None])[:, None, :])[:, 0] for v in VIEWS}
-    calibrated = all(mm_per_pixel.get(v) for v in VIEWS)
+    # Where each level sits in the images, for overlays: frames in pixels, the FCR mapped back to pixels.
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        display = {v: vertebra_frame(corners[v][1], above_centroid=np.nanmean(corners[v][0], axis=-2)) for v in VIEWS}
+    fcr_image = {v: frames[v].to_image((fcr * frames[v].height[:, None])[:, None, :])[:, 0] / to_work[v]
+                 for v in VIEWS}
     if calibrated:
-        sizes = {v: _frame_sizes_mm(corners[v][1], mm_per_pixel[v]) for v in VIEWS}
-        h_mm = (sizes["extension"][0] + sizes["flexion"][0]) / 2
-        d_mm = (sizes["extension"][1] + sizes["flexion"][1]) / 2
+        h_mm = (frames["extension"].height + frames["flexion"].height) / 2
+        d_mm = (frames["extension"].depth + frames["flexion"].depth) / 2
     else:
         h_mm = d_mm = np.full(len(pairs), np.nan)
+    defined = np.isfinite(rotation_deg) & (motion.n_points >= 3)
+    all_negative = bool(np.any(defined)) and bool(np.all(rotation_deg[defined] <= -settings.min_rotation_deg))
 
     results = []
     for i, (upper, lower) in enumerate(pairs):
@@ -290,6 +299,7 @@ def compute_levels(
             flags.append("unusable_landmarks")
         for view in VIEWS:
             if (view, lower) in validation.missing_corners:
+                flags.append("missing_landmarks")
                 failed_reasons.append(f"{lower} lacks corner(s) {', '.join(validation.missing_corners[(view, lower)])} "
                                       f"in {view}: its frame is undefined")
         if bool(frames["extension"].partial[i] or frames["flexion"].partial[i]):
@@ -300,7 +310,8 @@ def compute_levels(
         if not failed_reasons and not motion.ok[i]:
             failed_reasons.append(motion.message(i))
         if failed_reasons:
-            results.append(LevelResult(level=name, upper=upper, lower=lower, status="failed", flags=tuple(flags),
+            results.append(LevelResult(level=name, upper=upper, lower=lower, status="failed",
+                                       flags=tuple(dict.fromkeys(flags)),
                                        message="; ".join(dict.fromkeys(failed_reasons))))
             continue
 
@@ -314,11 +325,14 @@ def compute_levels(
         if abs(rot) < settings.min_rotation_deg:
             flags.append("small_rotation")
             reasons.append(f"rotation {rot:.1f}° is below {settings.min_rotation_deg:g}°: "
-                           "the centre of rotation is not reliable")
-        elif rot < 0:
+                           + ("the centre of rotation is undefined" if abs(rot) < MIN_FCR_ROTATION_DEG
+                              else "the centre of rotation is not reliable"))
+        if rot < 0:
             flags.append("paradoxical_motion")
-            reasons.append(f"rotation {rot:.1f}° is negative: the upper vertebra extended going into flexion "
-                           "(check that the views are not swapped)")
+            if all_negative:
+                flags.append("views_swapped")
+                reasons.append(f"rotation {rot:.1f}° is negative, as at every level of this patient: the "
+                               "flexion and extension views look swapped")
         scale = float(motion.scale[i])
         if abs(scale - 1) > settings.max_scale_deviation:
             flags.append("scale_out_of_range")
@@ -342,11 +356,11 @@ def compute_levels(
             if outside:
                 flags.append("outside_reference_range")
         unreliable = bool(set(flags) & UNRELIABLE_FLAGS)
-        fcr = motion.fcr[i]
+        fcr_i = fcr[i]
         geometry = {}
         for view in VIEWS:
-            frame = frames[view]
-            fcr_px = tuple(float(c) for c in fcr_image[view][i]) if np.all(np.isfinite(fcr)) else None
+            frame = display[view]
+            fcr_px = tuple(float(c) for c in fcr_image[view][i]) if np.all(np.isfinite(fcr_i)) else None
             geometry[view] = ViewGeometry(
                 origin_px=tuple(float(c) for c in frame.origin[i]),
                 x_axis=tuple(float(c) for c in frame.x_axis[i]),
@@ -365,14 +379,14 @@ def compute_levels(
             rotation_deg=rot,
             scale=scale,
             residual=residual,
-            fcr_x=_none_if_nan(fcr[0]),
-            fcr_y=_none_if_nan(fcr[1]),
-            fcr_x_mm=_none_if_nan(fcr[0] * h_mm[i]),
-            fcr_y_mm=_none_if_nan(fcr[1] * h_mm[i]),
+            fcr_x=_none_if_nan(fcr_i[0]),
+            fcr_y=_none_if_nan(fcr_i[1]),
+            fcr_x_mm=_none_if_nan(fcr_i[0] * h_mm[i]),
+            fcr_y_mm=_none_if_nan(fcr_i[1] * h_mm[i]),
             translation=trans,
             translation_mm=None if trans is None else _none_if_nan(trans * d_mm[i]),
             rotation_z=rotation_z,
-            **_uncertainty_fields(uncertainty, i, fcr_defined=bool(np.all(np.isfinite(fcr)))),
+            **_uncertainty_fields(uncertainty, i, fcr_defined=bool(np.all(np.isfinite(fcr_i)))),
             n_points=int(motion.n_points[i]),
             geometry=geometry,
         ))

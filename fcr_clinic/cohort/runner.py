@@ -42,12 +42,14 @@ class PatientOutcome:
     patient_id: str
     rows: list[dict] = field(default_factory=list)
     metadata: dict[str, Any] = field(default_factory=dict)
-    errors: list[tuple[str, str]] = field(default_factory=list)  # (file, message)
+    errors: list[tuple[str, str]] = field(default_factory=list)  # (file, message): stopped the patient
     warnings: list[str] = field(default_factory=list)
+    unprocessed_files: list[tuple[str, str]] = field(default_factory=list)  # (file, message): e.g. a bad image
 
     @property
     def processed(self) -> bool:
-        return not self.errors
+        """True when at least one level has numbers."""
+        return not self.errors and any(row["status"] != "failed" for row in self.rows)
 
 
 @dataclass(frozen=True)
@@ -63,7 +65,9 @@ class CohortResult:
 
     @property
     def errors(self) -> list[dict]:
-        return [{"patient_id": o.patient_id, "file": f, "message": m} for o in self.outcomes for f, m in o.errors]
+        """errors.csv rows: every patient or file that could not be processed."""
+        return [{"patient_id": o.patient_id, "file": f, "message": m}
+                for o in self.outcomes for f, m in o.errors + o.unprocessed_files]
 
     @property
     def n_processed(self) -> int:
@@ -86,7 +90,13 @@ def process_patient(patient: PatientInput, out_dir: str | Path, options: RunOpti
                 write_patient_report(result, out_dir, show_identifiers=options.show_identifiers)
             except Exception as exc:  # a report failure must not lose the patient's numbers
                 warnings.append(f"report not written: {type(exc).__name__}: {exc}")
-        return PatientOutcome(patient.patient_id, rows=result.rows(), metadata=result.metadata, warnings=warnings)
+        unprocessed = [(str(image.path), f"image not used: {image.problem}")
+                       for image in result.images.values() if image.problem]
+        if all(level.status == "failed" for level in result.levels):
+            unprocessed.append((str(patient.landmarks), "no level could be computed: "
+                                + "; ".join(f"{lv.level}: {lv.message}" for lv in result.levels)))
+        return PatientOutcome(patient.patient_id, rows=result.rows(), metadata=result.metadata, warnings=warnings,
+                              unprocessed_files=unprocessed)
     except InputError as exc:
         return PatientOutcome(patient.patient_id, metadata=patient.metadata,
                               errors=[(p.file, _problem_text(p)) for p in exc.problems])

@@ -1,17 +1,42 @@
 """Uncertainty summaries of sampled estimates (numpy only).
 
 The landmark error model itself lives with the analysis (it needs the frames); these are the
-generic pieces: the 1-SD ellipse of 2-D samples and robust spreads, vectorised over leading
-dimensions.
+generic pieces: the 1-SD ellipse of 2-D samples (plain and robust) and spreads, vectorised over
+leading dimensions.
 """
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 
 
+def _ellipse_of(cov: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Semi-axes and major-axis angle of 2x2 covariances (closed-form eigen decomposition, batched)."""
+    a, b, c = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
+    half_trace = (a + c) / 2
+    radius = np.hypot((a - c) / 2, b)
+    major = np.sqrt(np.maximum(half_trace + radius, 0.0))
+    minor = np.sqrt(np.maximum(half_trace - radius, 0.0))
+    angle = 0.5 * np.arctan2(2 * b, a - c)
+    angle = np.where(angle <= -np.pi / 2, angle + np.pi, angle)
+    return major, minor, angle
+
+
+def _weighted_covariance(x: np.ndarray, weights: np.ndarray, centre: np.ndarray | None = None):
+    """Mean (or the given centre) and covariance (ddof 1) of draws ``(..., D, 2)`` with 0/1 weights."""
+    total = weights.sum(axis=-1)
+    clean = np.where(weights[..., None] > 0, x, 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (clean * weights[..., None]).sum(axis=-2) / total[..., None] if centre is None else centre
+        centred = np.where(weights[..., None] > 0, clean - mean[..., None, :], 0.0)
+        cov = np.einsum("...di,...dj->...ij", centred, centred) / (total - 1)[..., None, None]
+    return mean, cov
+
+
 def covariance_ellipse(samples) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """1-SD ellipse of 2-D samples.
+    """1-SD ellipse of 2-D samples from their covariance.
 
     Parameters
     ----------
@@ -30,20 +55,54 @@ def covariance_ellipse(samples) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.
     x = np.asarray(samples, dtype=float)
     valid = np.all(np.isfinite(x), axis=-1)
     n = valid.sum(axis=-1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        mean = np.where(valid[..., None], x, 0.0).sum(axis=-2) / n[..., None]
-        centred = np.where(valid[..., None], x - mean[..., None, :], 0.0)
-        cov = np.einsum("...di,...dj->...ij", centred, centred) / (n - 1)[..., None, None]
+    _, cov = _weighted_covariance(x, valid.astype(float))
     cov = np.where((n >= 3)[..., None, None], cov, np.nan)
-    a, b, c = cov[..., 0, 0], cov[..., 0, 1], cov[..., 1, 1]
-    # closed-form eigen decomposition of a symmetric 2x2 matrix (batched, no Python loop)
-    half_trace = (a + c) / 2
-    radius = np.hypot((a - c) / 2, b)
-    major = np.sqrt(np.maximum(half_trace + radius, 0.0))
-    minor = np.sqrt(np.maximum(half_trace - radius, 0.0))
-    angle = 0.5 * np.arctan2(2 * b, a - c)
-    angle = np.where(angle <= -np.pi / 2, angle + np.pi, angle)
-    return major, minor, angle, n
+    return _ellipse_of(cov) + (n,)
+
+
+def _trimmed_consistency(keep: float) -> float:
+    """1 / E[x^2 | r^2 <= q] for a standard 2-D Gaussian cut at its ``keep`` quantile disc.
+
+    r^2 is exponential with mean 2, so E[r^2 | r^2 <= q] = 2 - q e^{-q/2} / (1 - e^{-q/2}) and
+    each coordinate carries half of it.
+    """
+    q = -2.0 * np.log(1.0 - keep)
+    return 2.0 / (2.0 - q * (1.0 - keep) / keep)
+
+
+def robust_covariance_ellipse(samples, keep: float = 0.9, steps: int = 3):
+    """1-SD ellipse of 2-D samples from a trimmed covariance (robust to long tails).
+
+    Starting from the median and the plain covariance, the covariance is re-estimated ``steps``
+    times from the ``keep`` fraction of draws nearest the centre (Mahalanobis distance under the
+    previous estimate), then scaled by the factor that makes it consistent for a Gaussian.  For
+    Gaussian draws it agrees with :func:`covariance_ellipse`; for long-tailed draws (the FCR of
+    small rotations is a ratio) it describes their core and is reproducible, where the plain
+    covariance is ruled by a few extreme draws.  Same returns as :func:`covariance_ellipse`.
+    """
+    x = np.asarray(samples, dtype=float)
+    valid = np.all(np.isfinite(x), axis=-1)
+    n = valid.sum(axis=-1)
+    enough = (n >= 3)[..., None, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # items without valid draws give NaN, as documented
+        return _robust_ellipse(x, valid, n, enough, keep, steps)
+
+
+def _robust_ellipse(x, valid, n, enough, keep, steps):
+    centre = np.nanmedian(np.where(valid[..., None], x, np.nan), axis=-2)
+    mean, cov = _weighted_covariance(x, valid.astype(float), centre)
+    offset = np.where(valid[..., None], x, np.nan)
+    for _ in range(steps):
+        inverse = np.linalg.pinv(np.where(enough, np.nan_to_num(cov), np.eye(2)))
+        delta = offset - mean[..., None, :]
+        distance = np.einsum("...di,...ij,...dj->...d", delta, inverse, delta)
+        limit = np.nanquantile(np.where(valid, distance, np.nan), keep, axis=-1)
+        weights = (valid & (distance <= limit[..., None])).astype(float)
+        mean, cov = _weighted_covariance(x, weights)
+        cov = cov * _trimmed_consistency(keep)
+    cov = np.where(enough, cov, np.nan)
+    return _ellipse_of(cov) + (n,)
 
 
 def nan_std(samples, axis: int = -1) -> np.ndarray:

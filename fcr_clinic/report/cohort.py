@@ -107,12 +107,12 @@ def _cohort_section(result, summary) -> Section:
     blocks: list[Block] = [Table(("", ""), tuple(pairs), widths=(1.0, 2.6))]
     if n_found == 0:
         blocks.append(Paragraph("The cohort holds no patient: there is nothing to summarise.", "warning"))
+    elif rows and not any(r["status"] != "failed" for r in rows):
+        blocks.append(Paragraph("Every level failed: there are no numbers to summarise; the status table says "
+                                "why.", "warning"))
     elif n_processed == 0:
         blocks.append(Paragraph(f"No patient could be processed: all {n_found} are listed with their errors "
                                 "below, and there are no statistics or plots.", "warning"))
-    elif not any(r["status"] != "failed" for r in rows):
-        blocks.append(Paragraph("Every level failed: there are no numbers to summarise; the status table says "
-                                "why.", "warning"))
     return Section("Cohort", tuple(blocks))
 
 
