@@ -7,6 +7,8 @@ patients in errors.csv; 1 nothing could be processed (bad input); 2 usage error.
 from __future__ import annotations
 
 import argparse
+import math
+import os
 import sys
 import traceback
 from pathlib import Path
@@ -42,14 +44,33 @@ def _cmd_motion3d(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+MIN_DRAWS, MAX_DRAWS = 100, 100_000  # fewer gives unstable SDs; more costs memory (~0.3 MB per draw and level)
+
+
+def _output_folder(path: Path) -> Path:
+    """Check --out before any work: a folder (created if missing) that can be written."""
+    if path.exists() and not path.is_dir():
+        raise UsageError(f"--out {path}: is a file, expected a folder")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UsageError(f"--out {path}: cannot create the folder ({exc.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {path}: the folder is not writable")
+    return path
+
+
 def _settings(args: argparse.Namespace):
     from fcr_clinic.analysis.levels import AnalysisSettings
 
-    if args.min_rotation < 0 or args.max_scale_deviation < 0 or args.max_residual < 0:
-        raise UsageError("thresholds must not be negative")
-    if args.landmark_sd_mm < 0 or (args.landmark_sd_px is not None and args.landmark_sd_px < 0) \
-            or args.uncertainty_draws < 0:
-        raise UsageError("--landmark-sd-mm, --landmark-sd-px and --uncertainty-draws must not be negative")
+    for option, value in (("--min-rotation", args.min_rotation), ("--max-scale-deviation", args.max_scale_deviation),
+                          ("--max-residual", args.max_residual), ("--landmark-sd-mm", args.landmark_sd_mm),
+                          ("--landmark-sd-px", args.landmark_sd_px)):
+        if value is not None and not (math.isfinite(value) and value >= 0):
+            raise UsageError(f"{option} must be a finite number >= 0, got {value}")
+    if args.uncertainty_draws != 0 and not MIN_DRAWS <= args.uncertainty_draws <= MAX_DRAWS:
+        raise UsageError(f"--uncertainty-draws must be 0 (no uncertainty) or between {MIN_DRAWS} and {MAX_DRAWS}, "
+                         f"got {args.uncertainty_draws}")
     return AnalysisSettings(min_rotation_deg=args.min_rotation, max_scale_deviation=args.max_scale_deviation,
                             max_residual=args.max_residual, lenient=args.lenient,
                             landmark_sd_mm=args.landmark_sd_mm, landmark_sd_px=args.landmark_sd_px,
@@ -57,13 +78,16 @@ def _settings(args: argparse.Namespace):
 
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
-    from fcr_clinic.analysis.outputs import write_patient_tables
+    from fcr_clinic.analysis.outputs import clear_patient_outputs, write_patient_tables
     from fcr_clinic.analysis.patient import analyze_patient
 
-    result = analyze_patient(args.patient_dir, _settings(args), read_images=not args.no_reports)
+    settings = _settings(args)
+    out = _output_folder(args.out)
+    clear_patient_outputs(out / args.patient_dir.resolve().name)  # no previous run's numbers survive a failure
+    result = analyze_patient(args.patient_dir, settings)
     for warning in result.warnings:
         print(warning, file=sys.stderr)
-    written = write_patient_tables(result, args.out)
+    written = write_patient_tables(result, out)
     if not args.no_reports:
         from fcr_clinic.report import write_patient_report
 
@@ -127,6 +151,9 @@ def _cmd_cohort(args: argparse.Namespace) -> int:
 
     if args.jobs < 0:
         raise UsageError("--jobs must be 0 (all cores) or positive")
+    if args.scheduler and args.engine != "dask":
+        raise UsageError("--scheduler needs --engine dask")
+    _output_folder(args.out)
     options = RunOptions(settings=_settings(args), write_reports=not args.no_reports,
                          show_identifiers=args.show_identifiers, jobs=args.jobs, engine=args.engine,
                          dask_scheduler=args.scheduler, progress=not args.quiet)

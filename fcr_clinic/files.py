@@ -39,31 +39,48 @@ def read_table(path: str | Path, required: Sequence[str] = ()) -> tuple[list[str
     except StopIteration:
         raise InputError(Problem(str(path), "is empty (expected a header row)", line=1)) from None
     header = [h.strip().lower() for h in header]
+    repeated = sorted({h for h in header if h and header.count(h) > 1})
+    if repeated:
+        raise InputError(Problem(str(path), f"column(s) {', '.join(repeated)} appear more than once in the header",
+                                 line=1, field=repeated[0]))
     missing = [c for c in required if c not in header]
     if missing:
         raise InputError(Problem(
             str(path), f"header lacks column(s) {', '.join(missing)}; found: {', '.join(header) or 'nothing'}",
             line=1, field=missing[0]))
-    rows = []
+    rows, problems = [], []
     for line_number, values in enumerate(reader, start=2):
         if not any(v.strip() for v in values):
             continue
+        extra = values[len(header):]
+        if any(v.strip() for v in extra):
+            hint = " (a comma used as decimal separator?)" if delimiter == "," else ""
+            problems.append(Problem(str(path), f"{len(values)} fields but the header has {len(header)}{hint}",
+                                    line=line_number))
+            continue
         row = {name: (values[i].strip() if i < len(values) else "") for i, name in enumerate(header)}
         rows.append((line_number, row))
+    if problems:
+        raise InputError(problems)
     return header, rows
 
 
-def parse_float(text: str, file: str | Path, line: int | None, field: str) -> float | None:
-    """Parse a coordinate-like number; '' gives None; non-numeric, NaN or inf raise InputError."""
+def parse_float(text: str, file: str | Path, line: int | None, field: str, max_abs: float = 1e9) -> float | None:
+    """Parse a coordinate-like number; '' gives None; non-numeric, NaN, inf or beyond ``max_abs`` raise InputError."""
     text = text.strip()
     if text == "":
         return None
     try:
+        if "_" in text:  # Python's float() accepts 1_000; a CSV number never has one
+            raise ValueError(text)
         value = float(text)
     except ValueError:
         raise InputError(Problem(str(file), f"'{text}' is not a number", line=line, field=field)) from None
     if not math.isfinite(value):
         raise InputError(Problem(str(file), f"'{text}' is not a finite number", line=line, field=field))
+    if abs(value) > max_abs:
+        raise InputError(Problem(str(file), f"{text} is out of range (|value| above {max_abs:g})", line=line,
+                                 field=field))
     return value
 
 

@@ -12,6 +12,10 @@ from fcr_clinic.kinematics import HelicalAxis, SpatialMotion, helical_axis, spat
 from fcr_clinic.landmarks.markers import match_markers, read_marker_table
 
 
+#: RMS residual above this fraction of the markers' RMS spread is reported as not a rigid match.
+MAX_RELATIVE_RESIDUAL = 0.05
+
+
 @dataclass(frozen=True)
 class MarkerMotion:
     """Rigid motion from ``before`` to ``after`` markers, with its helical axis."""
@@ -23,6 +27,7 @@ class MarkerMotion:
     after: np.ndarray
     motion: SpatialMotion
     axis: HelicalAxis
+    warnings: tuple[str, ...] = ()
 
     def to_dict(self) -> dict:
         """JSON-ready summary; angles in degrees where the key says so, lengths in input units."""
@@ -33,6 +38,7 @@ class MarkerMotion:
             "rotation_matrix": self.motion.rotation.tolist(),
             "translation": self.motion.translation.tolist(),
             "rms_residual": float(self.motion.residual),
+            "warnings": list(self.warnings),
             "marker_residuals": {n: float(r) for n, r in zip(self.names, self.motion.marker_residuals)},
             "helical_axis": {
                 "status": str(self.axis.status),
@@ -50,14 +56,23 @@ def marker_motion(before_csv: str | Path, after_csv: str | Path) -> MarkerMotion
     before_table = read_marker_table(before_csv)
     after_table = read_marker_table(after_csv)
     names, before, after = match_markers(before_table, after_table)
-    motion = spatial_motion(before, after)
+    try:
+        motion = spatial_motion(before, after)
+    except np.linalg.LinAlgError as exc:
+        raise InputError(Problem(str(before_table.path), f"the marker coordinates cannot be fitted ({exc})")) from None
     if not motion.ok:
         reason = motion.message()
         if motion.status == "too_few_points":
             reason = f"only {len(names)} common marker(s); at least three non-collinear markers are needed"
         raise InputError(Problem(str(before_table.path), reason, field="marker"))
     axis = helical_axis(motion.rotation, motion.translation)
-    return MarkerMotion(before_table.path, after_table.path, names, before, after, motion, axis)
+    warnings = []
+    spread = float(np.sqrt(np.mean(np.sum((before - before.mean(axis=0)) ** 2, axis=1))))
+    if float(motion.residual) > MAX_RELATIVE_RESIDUAL * spread:
+        warnings.append(f"the RMS residual {float(motion.residual):.3g} is {float(motion.residual) / spread:.0%} of the "
+                        "markers' RMS spread: the sets do not match by a rigid motion (markers mismatched, mirrored "
+                        "or deformed?)")
+    return MarkerMotion(before_table.path, after_table.path, names, before, after, motion, axis, tuple(warnings))
 
 
 def format_marker_motion(result: MarkerMotion) -> str:
@@ -77,5 +92,6 @@ def format_marker_motion(result: MarkerMotion) -> str:
         f"  phi = {np.degrees(float(h.angle)):.6f} deg",
         f"  s = {fmt(h.point)}",
         f"  t = {float(h.displacement):.6g}",
+        *(f"warning: {w}" for w in result.warnings),
     ]
     return "\n".join(lines)

@@ -116,6 +116,7 @@ class PatientInput:
     metadata: dict[str, Any]
     folder: Path | None = None
     metadata_file: Path | None = None
+    notes: tuple[str, ...] = ()  # warnings found while locating the inputs (e.g. conflicting metadata)
 
 
 def read_patient_metadata(folder: Path) -> dict[str, Any]:
@@ -132,23 +133,27 @@ def patient_input_from_folder(folder: str | Path, extra_metadata: dict[str, Any]
     folder = Path(folder)
     landmarks = find_landmark_file(folder)
     metadata = dict(extra_metadata or {})
-    metadata.update(read_patient_metadata(folder))
+    own = read_patient_metadata(folder)
+    notes = tuple(f"{key!r} is {own[key]!r} in patient.json but {metadata[key]!r} in the cohort's participants "
+                  "table; patient.json is used" for key in own if key in metadata and own[key] != metadata[key])
+    metadata.update(own)
     return PatientInput(patient_id=folder.resolve().name, landmarks=landmarks,
                         images={view: find_view_image(folder, view) for view in VIEWS},
-                        metadata=metadata, folder=folder, metadata_file=folder / "patient.json")
+                        metadata=metadata, folder=folder, metadata_file=folder / "patient.json", notes=notes)
 
 
-def load_view_images(patient: PatientInput, read_images: bool = True) -> tuple[dict[str, ViewImage], list[Problem]]:
-    """Load and calibrate each view's radiograph; an unreadable image is a warning, not fatal."""
+def load_view_images(patient: PatientInput) -> tuple[dict[str, ViewImage], list[Problem]]:
+    """Load and calibrate each view's radiograph; an unreadable image is a warning, not fatal.
+
+    Images are always read (also for tables only), so a bad radiograph or its calibration is found
+    the same way whatever outputs are asked for."""
     from fcr_clinic.imaging import load_radiograph, resolve_spacing
 
     images, warnings = {}, []
     json_mm = patient.metadata.get("mm_per_pixel")
     for view in VIEWS:
         path, radiograph, problem = patient.images.get(view), None, None
-        # Without a patient.json spacing the image header is the calibration: read it even when
-        # no report needs the pixels.
-        if path is not None and (read_images or json_mm is None):
+        if path is not None:
             try:
                 radiograph = load_radiograph(path)
             except (InputError, OptionalDependencyError) as exc:
@@ -167,8 +172,7 @@ def check_landmarks(landmark_file: str | Path) -> tuple[Landmarks, ValidationRep
     return landmarks, validation, parse_problems + validation.problems
 
 
-def analyze_patient(patient: str | Path | PatientInput, settings: AnalysisSettings = AnalysisSettings(),
-                    read_images: bool = True) -> PatientResult:
+def analyze_patient(patient: str | Path | PatientInput, settings: AnalysisSettings = AnalysisSettings()) -> PatientResult:
     """Analyse one patient (a folder, or a :class:`PatientInput`), CONVENTIONS.md sections 2-4.
 
     Strict (default): any landmark problem raises InputError listing every problem.  Lenient:
@@ -181,7 +185,9 @@ def analyze_patient(patient: str | Path | PatientInput, settings: AnalysisSettin
     if validation.missing_views or (problems and not settings.lenient):
         raise InputError(problems)
     warnings = [Problem(p.file, p.message, p.line, p.field, "warning") for p in problems]
-    images, image_warnings = load_view_images(patient, read_images)
+    warnings += [Problem(str(patient.metadata_file or patient.landmarks), note, severity="warning")
+                 for note in patient.notes]
+    images, image_warnings = load_view_images(patient)
     warnings += image_warnings
 
     from fcr_clinic.imaging import compare_view_spacings

@@ -21,6 +21,20 @@ from fcr_clinic.landmarks.model import VIEWS
 
 PARTICIPANT_FILES = ("participants.csv", "participants.tsv")
 
+#: Names the cohort writes at the top of its output folder: no patient folder may take them.
+COHORT_OUTPUT_NAMES = frozenset({"levels.csv", "errors.csv", "patients.csv", "summary.csv", "group_comparison.csv",
+                                 "cohort_report.pdf", "cohort_report.html", "cohort_status.png",
+                                 "cohort_rotation.png", "cohort_translation.png", "cohort_fcr.png"})
+
+
+def patient_id_problem(pid: str) -> str | None:
+    """Why a patient_id cannot name its output folder, or None when it can."""
+    if pid in (".", "..") or any(c in pid for c in "/\\\0") or pid != pid.strip():
+        return f"patient_id '{pid}' cannot name an output folder (no '/', '\\', '.', '..' or surrounding spaces)"
+    if pid.lower() in COHORT_OUTPUT_NAMES:
+        return f"patient_id '{pid}' is the name of a cohort output file"
+    return None
+
 
 @dataclass(frozen=True)
 class CohortEntry:
@@ -69,6 +83,9 @@ def read_participants(root: Path) -> dict[str, dict[str, Any]]:
 def _entry_from_folder(folder: Path, extra: dict[str, Any]) -> CohortEntry:
     from fcr_clinic.analysis.patient import patient_input_from_folder
 
+    reason = patient_id_problem(folder.name)
+    if reason:
+        return CohortEntry(folder.name, problem=InputError(Problem(str(folder), reason, field="patient_id")))
     try:
         return CohortEntry(folder.name, patient=patient_input_from_folder(folder, extra))
     except InputError as exc:
@@ -113,6 +130,10 @@ def _read_manifest(path: Path) -> Cohort:
             raise InputError(Problem(str(path), f"duplicate patient_id '{pid}' (first on line {seen[pid]})",
                                      line, "patient_id"))
         seen[pid] = line
+        reason = patient_id_problem(pid)
+        if reason:
+            entries.append(CohortEntry(pid, problem=InputError(Problem(str(path), reason, line, "patient_id"))))
+            continue
         landmarks = root / row["landmarks"] if row["landmarks"] else None
         if landmarks is None or not landmarks.is_file():
             entries.append(CohortEntry(pid, problem=InputError(Problem(

@@ -16,7 +16,7 @@ from typing import Any, Callable, Iterable, Iterator
 from fcr_clinic.analysis.levels import LEVEL_COLUMNS, AnalysisSettings
 from fcr_clinic.analysis.patient import PatientInput
 from fcr_clinic.cohort.discovery import Cohort
-from fcr_clinic.errors import FcrClinicError, InputError, OptionalDependencyError
+from fcr_clinic.errors import FcrClinicError, InputError, OptionalDependencyError, UsageError
 from fcr_clinic.files import write_table
 
 ERROR_COLUMNS = ("patient_id", "file", "message")
@@ -76,11 +76,12 @@ class CohortResult:
 
 def process_patient(patient: PatientInput, out_dir: str | Path, options: RunOptions) -> PatientOutcome:
     """Analyse one patient and write its outputs; bad input is returned as errors, never raised."""
-    from fcr_clinic.analysis.outputs import write_patient_tables
+    from fcr_clinic.analysis.outputs import clear_patient_outputs, write_patient_tables
     from fcr_clinic.analysis.patient import analyze_patient
 
     try:
-        result = analyze_patient(patient, options.settings, read_images=options.write_reports)
+        clear_patient_outputs(Path(out_dir) / patient.patient_id)  # never leave a previous run's numbers
+        result = analyze_patient(patient, options.settings)
         write_patient_tables(result, out_dir)
         warnings = [str(w) for w in result.warnings]
         if options.write_reports:
@@ -102,6 +103,9 @@ def process_patient(patient: PatientInput, out_dir: str | Path, options: RunOpti
                               errors=[(p.file, _problem_text(p)) for p in exc.problems])
     except FcrClinicError as exc:
         return PatientOutcome(patient.patient_id, metadata=patient.metadata, errors=[(str(patient.landmarks), str(exc))])
+    except OSError as exc:  # the outputs could not be written (permissions, disk full...)
+        return PatientOutcome(patient.patient_id, metadata=patient.metadata,
+                              errors=[(str(exc.filename or out_dir), f"cannot write the outputs: {exc.strerror or exc}")])
     except Exception as exc:  # a bug of ours: the patient is listed, not lost
         return PatientOutcome(patient.patient_id, metadata=patient.metadata,
                               errors=[(str(patient.landmarks), f"internal error {type(exc).__name__}: {exc}")])
@@ -144,7 +148,10 @@ def _run_dask(patients: list[PatientInput], out_dir: Path, options: RunOptions) 
         from dask.distributed import Client, as_completed
     except ImportError:
         raise OptionalDependencyError("dask[distributed]", "dask", "The dask engine") from None
-    client = Client(options.dask_scheduler) if options.dask_scheduler else Client(processes=True)
+    try:
+        client = Client(options.dask_scheduler) if options.dask_scheduler else Client(processes=True)
+    except (ValueError, OSError, TimeoutError) as exc:
+        raise UsageError(f"cannot connect to the Dask scheduler {options.dask_scheduler!r}: {exc}") from None
     try:
         futures = client.map(process_patient, patients, out_dir=out_dir, options=options, pure=False)
         by_key = {f.key: i for i, f in enumerate(futures)}
@@ -186,14 +193,19 @@ def run_cohort(cohort: Cohort, out_dir: str | Path, options: RunOptions = RunOpt
     return CohortResult(outcomes, files)
 
 
+PATIENT_COLUMNS = ("patient_id", "processed", "n_levels", "n_ok", "n_unreliable", "n_failed", "n_warnings")
+
+
 def _write_patients_table(path: Path, outcomes: list[PatientOutcome]) -> Path:
-    keys = list(dict.fromkeys(k for o in outcomes for k in o.metadata if k != "mm_per_pixel"))
+    """patients.csv: one row per patient, computed columns first, then the metadata (a metadata key that
+    repeats a computed column's name is written as ``meta_<key>``; patient_id itself is the folder's)."""
+    keys = list(dict.fromkeys(k for o in outcomes for k in o.metadata if k not in ("mm_per_pixel", "patient_id")))
+    names = {k: f"meta_{k}" if k in PATIENT_COLUMNS else k for k in keys}
     rows = []
     for o in outcomes:
         statuses = [r["status"] for r in o.rows]
-        rows.append({"patient_id": o.patient_id, "processed": o.processed, "n_levels": len(o.rows),
+        rows.append({**{names[k]: o.metadata.get(k) for k in keys},
+                     "patient_id": o.patient_id, "processed": o.processed, "n_levels": len(o.rows),
                      "n_ok": statuses.count("ok"), "n_unreliable": statuses.count("unreliable"),
-                     "n_failed": statuses.count("failed"), "n_warnings": len(o.warnings),
-                     **{k: o.metadata.get(k) for k in keys}})
-    columns = ["patient_id", "processed", "n_levels", "n_ok", "n_unreliable", "n_failed", "n_warnings", *keys]
-    return write_table(path, rows, columns)
+                     "n_failed": statuses.count("failed"), "n_warnings": len(o.warnings)})
+    return write_table(path, rows, [*PATIENT_COLUMNS, *names.values()])

@@ -81,6 +81,10 @@ SPACING_FLAGS: Mapping[str, str] = {
     "one_view_uncalibrated": "only one of the two views has a pixel spacing",
 }
 
+#: Plausible ``mm_per_pixel`` for a radiograph (detectors are ~0.05-0.2 mm; scanned or downsampled
+#: films a few tenths of a mm).  Values outside are almost always a unit mistake.
+MM_PER_PIXEL_RANGE = (0.005, 5.0)
+
 #: Relative difference of row and column spacing above which pixels count as anisotropic.
 ANISOTROPY_RTOL = 0.01
 
@@ -160,7 +164,7 @@ def _usable_pair(value: Sequence[float] | None) -> tuple[float, float] | None:
         return None
     try:
         row, col = (float(v) for v in value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         return None
     if all(math.isfinite(v) and v > 0 for v in (row, col)):
         return row, col
@@ -192,6 +196,11 @@ def _json_spacing(
         pair = None
     if pair is None:
         raise InputError(problem)
+    if not all(MM_PER_PIXEL_RANGE[0] <= v <= MM_PER_PIXEL_RANGE[1] for v in pair):
+        raise InputError(Problem(str(json_path), f"{value!r} is not a plausible radiograph pixel size: expected "
+                                 f"millimetres per pixel between {MM_PER_PIXEL_RANGE[0]:g} and "
+                                 f"{MM_PER_PIXEL_RANGE[1]:g} (e.g. 0.14); was it given in metres or pixels per mm?",
+                                 field="mm_per_pixel"))
     return pair
 
 

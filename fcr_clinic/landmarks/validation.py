@@ -78,6 +78,14 @@ def validate_landmarks(landmarks: Landmarks) -> ValidationReport:
     for view in missing_views:
         report.problems.append(Problem(file, f"the {view} view has no landmarks: both flexion and extension are needed",
                                        field="view"))
+    if not missing_views:
+        other = {"extension": "flexion", "flexion": "extension"}
+        for view in VIEWS:
+            for vertebra in sorted(set(landmarks.vertebrae(view)) - set(landmarks.vertebrae(other[view])),
+                                   key=landmarks.vertebrae(view).index):
+                report.problems.append(Problem(
+                    file, f"{vertebra} is digitised in {view} but not in {other[view]}: its levels are not computed",
+                    landmarks.line_of(view, vertebra), "vertebra"))
     for view in VIEWS:
         names = landmarks.vertebrae(view)
         if not names:
@@ -97,8 +105,11 @@ def validate_landmarks(landmarks: Landmarks) -> ValidationReport:
                                                line, "corner"))
                 continue
             if not is_simple_quadrilateral(corners):
-                reason = (f"the corners of {vertebra} in {view} do not form a simple quadrilateral "
-                          "(AS-PS-PI-AI crosses itself or is flat): two corner labels look exchanged")
+                if np.ptp(corners, axis=0).max() <= 1e-9 * max(float(np.abs(corners).max()), 1.0):
+                    reason = f"the four corners of {vertebra} in {view} coincide"
+                else:
+                    reason = (f"the corners of {vertebra} in {view} do not form a simple quadrilateral "
+                              "(AS-PS-PI-AI crosses itself or is flat): two corner labels look exchanged")
                 report.unusable[(view, vertebra)] = reason
                 report.problems.append(Problem(file, reason, line, "corner"))
                 continue
