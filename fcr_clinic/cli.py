@@ -31,6 +31,9 @@ def _cmd_motion3d(args: argparse.Namespace) -> int:
     from fcr_clinic.analysis.motion3d import format_marker_motion, marker_motion
     from fcr_clinic.files import write_json
 
+    for option, path in (("--out", args.out), ("--plot", args.plot)):
+        if path is not None and path.is_dir():
+            raise UsageError(f"{option} {path}: is a folder, expected a file name")
     result = marker_motion(args.before, args.after)
     print(format_marker_motion(result))
     if args.out:
@@ -186,6 +189,8 @@ def _cmd_phantom(args: argparse.Namespace) -> int:
 
     if args.patients < 1:
         raise UsageError("--patients must be at least 1")
+    if args.seed < 0:
+        raise UsageError("--seed must be a non-negative integer")
     try:
         folder = write_cohort(args.out, args.patients, args.seed, noise_mm=args.noise_mm, region=args.region,
                               image_format=args.format)

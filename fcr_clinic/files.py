@@ -23,7 +23,11 @@ def read_table(path: str | Path, required: Sequence[str] = ()) -> tuple[list[str
     """
     path = Path(path)
     try:
-        text = path.read_bytes().decode("utf-8-sig")
+        data = path.read_bytes()
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise InputError(Problem(str(path), f"is not UTF-8 text (byte {exc.start}); save it as UTF-8", line=line)) from None
     except FileNotFoundError:
         raise InputError(Problem(str(path), "file not found")) from None
     except IsADirectoryError:

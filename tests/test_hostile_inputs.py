@@ -189,3 +189,36 @@ def test_huge_marker_coordinates_are_refused(tmp_path, capsys):
     (tmp_path / "b.csv").write_text("marker,x,y,z\na,1e160,0,0\nb,0,1e160,0\nc,0,0,1e160\n")
     code, text = run(capsys, "motion3d", str(tmp_path / "b.csv"), str(tmp_path / "b.csv"))
     assert code == 1 and "out of range" in text and "internal error" not in text
+
+
+def test_non_utf8_names_the_line(patient, tmp_path, capsys):
+    data = (patient / "landmarks.csv").read_bytes().split(b"\n")
+    data[3] = data[3] + b"\xe9"
+    (patient / "landmarks.csv").write_bytes(b"\n".join(data))
+    code, text = run(capsys, "analyze", str(patient), "--out", str(tmp_path / "o"))
+    assert code == 1 and "landmarks.csv, line 4: is not UTF-8 text" in text
+
+
+def test_landmark_table_that_is_a_folder(tmp_path, capsys):
+    (tmp_path / "P" / "landmarks.csv").mkdir(parents=True)
+    code, text = run(capsys, "analyze", str(tmp_path / "P"), "--out", str(tmp_path / "o"))
+    assert code == 1 and "landmarks.csv: is a folder, expected the landmark table" in text
+
+
+def test_unusable_group_labels_are_not_groups(tmp_path, capsys):
+    root = tmp_path / "c"
+    ext, flex, _ = build_spine()
+    write_patient(root / "A", ext, flex, extra_json={"group": ["a"]})
+    write_patient(root / "B", ext, flex, extra_json={"group": ""})
+    write_patient(root / "C", ext, flex, extra_json={"group": "control"})
+    out = tmp_path / "out"
+    assert main(["cohort", str(root), "--out", str(out), "--quiet", "--no-reports"]) == 0
+    assert {r["group"] for r in rows_of(out / "summary.csv")} == {"all", "control"}
+
+
+def test_bad_phantom_seed_and_motion3d_output_folder(tmp_path, capsys):
+    code, text = run(capsys, "phantom", str(tmp_path / "x"), "--seed", "-1")
+    assert code == 2 and "--seed must be a non-negative integer" in text
+    (tmp_path / "b.csv").write_text("marker,x,y,z\na,0,0,0\nb,1,0,0\nc,0,1,0\n")
+    code, text = run(capsys, "motion3d", str(tmp_path / "b.csv"), str(tmp_path / "b.csv"), "--out", str(tmp_path))
+    assert code == 2 and "is a folder, expected a file name" in text

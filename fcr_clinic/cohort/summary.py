@@ -115,9 +115,18 @@ class CohortSummary:
     groups: dict[str, str]  # patient_id -> group
 
 
+def _is_group(value) -> bool:
+    """A usable group label: a non-empty string, or a finite number (lists, NaN, '' are not groups)."""
+    if isinstance(value, bool) or value is None:
+        return False
+    if isinstance(value, (int, float)):
+        return bool(np.isfinite(value))
+    return isinstance(value, str) and value.strip() != ""
+
+
 def cohort_summary(result) -> CohortSummary:
     """Statistics of a :class:`fcr_clinic.cohort.runner.CohortResult`."""
-    groups = {o.patient_id: str(o.metadata["group"]) for o in result.outcomes if o.metadata.get("group") is not None}
+    groups = {o.patient_id: str(o.metadata["group"]).strip() for o in result.outcomes if _is_group(o.metadata.get("group"))}
     rows = result.rows
     comparisons = compare_groups(rows, groups) if len(set(groups.values())) >= 2 else []
     return CohortSummary(summarise_rows(rows, groups), comparisons, groups)

@@ -86,4 +86,8 @@ def find_landmark_file(folder: str | Path) -> Path:
         candidate = folder / name
         if candidate.is_file():
             return candidate
+        if candidate.is_dir():
+            raise InputError(Problem(str(candidate), "is a folder, expected the landmark table"))
+        if candidate.is_symlink():
+            raise InputError(Problem(str(candidate), "is a broken symbolic link"))
     raise InputError(Problem(str(folder), f"no landmark file ({', '.join(LANDMARK_FILE_NAMES)}) in this folder"))
