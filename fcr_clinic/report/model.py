@@ -365,7 +365,13 @@ def method_section(settings: AnalysisSettings) -> Section:
         "rotation shrinks.",
         "Translation: x (anterior positive) of the midpoint of the upper vertebra's inferior endplate in the lower "
         "frame, divided by d, flexion minus extension.",
-        "Millimetres: h or d in mm from each view's pixel spacing, averaged over the two views.",
+        "Millimetres: h or d in mm from each view's pixel spacing, averaged over the two views; with a known "
+        "spacing the geometry is measured in mm, so non-square pixels are handled.",
+        "Uncertainty: each corner coordinate is given an independent Gaussian error (SD "
+        + (f"{settings.landmark_sd_px:g} px" if settings.landmark_sd_px is not None else f"{settings.landmark_sd_mm:g} mm")
+        + f"), and the whole measurement is repeated for {settings.uncertainty_draws} Monte Carlo draws: ± is 1 SD "
+        "of the rotation, the ellipse the 1-SD region of the FCR (from a trimmed covariance, robust to the long "
+        "tails of small rotations). It covers digitisation error only, not positioning or projection effects.",
         "Status: " + "; ".join(f"{STATUS_WORDS[s]}: {STATUS_MEANINGS[s]}" for s in STATUS_WORDS) + ".",
         f"Reference intervals: {REFERENCE_CITATION}. {REFERENCE_TRANSLATION_NOTE}",
     )),))
