@@ -82,11 +82,11 @@ def _settings(args: argparse.Namespace):
 
 def _cmd_analyze(args: argparse.Namespace) -> int:
     from fcr_clinic.analysis.outputs import clear_patient_outputs, write_patient_tables
-    from fcr_clinic.analysis.patient import analyze_patient
+    from fcr_clinic.analysis.patient import analyze_patient, patient_id_from_folder
 
     settings = _settings(args)
     out = _output_folder(args.out)
-    clear_patient_outputs(out / args.patient_dir.resolve().name)  # no previous run's numbers survive a failure
+    clear_patient_outputs(out / patient_id_from_folder(args.patient_dir))  # no stale numbers survive a failure
     result = analyze_patient(args.patient_dir, settings)
     for warning in result.warnings:
         print(warning, file=sys.stderr)

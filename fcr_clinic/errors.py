@@ -33,12 +33,17 @@ class Problem:
     field: str | None = None
     severity: str = "error"
 
+    def location(self) -> str:
+        """"line 3, field 'x'" (either part may be missing; '' when neither is known)."""
+        parts = (f"line {self.line}" if self.line is not None else "", f"field '{self.field}'" if self.field else "")
+        return ", ".join(part for part in parts if part)
+
+    def without_file(self) -> str:
+        """The problem without its file, for tables that give the file in a column of their own."""
+        return f"{self.location()}: {self.message}" if self.location() else self.message
+
     def __str__(self) -> str:
-        where = self.file or "<input>"
-        if self.line is not None:
-            where += f", line {self.line}"
-        if self.field:
-            where += f", field '{self.field}'"
+        where = ", ".join(part for part in (self.file or "<input>", self.location()) if part)
         prefix = "warning: " if self.severity == "warning" else ""
         return f"{where}: {prefix}{self.message}"
 

@@ -32,8 +32,6 @@ def read_table(path: str | Path, required: Sequence[str] = ()) -> tuple[list[str
         raise InputError(Problem(str(path), "file not found")) from None
     except IsADirectoryError:
         raise InputError(Problem(str(path), "is a folder, expected a table file")) from None
-    except UnicodeDecodeError as exc:
-        raise InputError(Problem(str(path), f"is not UTF-8 text (byte {exc.start})")) from None
     except OSError as exc:
         raise InputError(Problem(str(path), f"cannot be read: {exc.strerror}")) from None
     delimiter = "\t" if path.suffix.lower() in (".tsv", ".tab") else ","

@@ -222,3 +222,14 @@ def test_bad_phantom_seed_and_motion3d_output_folder(tmp_path, capsys):
     (tmp_path / "b.csv").write_text("marker,x,y,z\na,0,0,0\nb,1,0,0\nc,0,1,0\n")
     code, text = run(capsys, "motion3d", str(tmp_path / "b.csv"), str(tmp_path / "b.csv"), "--out", str(tmp_path))
     assert code == 2 and "is a folder, expected a file name" in text
+
+
+def test_a_group_called_all_does_not_replace_the_whole_cohort(tmp_path):
+    root = tmp_path / "c"
+    ext, flex, _ = build_spine()
+    write_patient(root / "A", ext, flex, extra_json={"group": "all"})
+    write_patient(root / "B", ext, flex, extra_json={"group": "control"})
+    out = tmp_path / "out"
+    assert main(["cohort", str(root), "--out", str(out), "--quiet", "--no-reports"]) == 0
+    rows = [r for r in rows_of(out / "summary.csv") if r["measure"] == "rotation_deg" and r["level"] == "L3-L4"]
+    assert {r["group"]: r["n_levels"] for r in rows} == {"all": "2", "group 'all'": "1", "control": "1"}

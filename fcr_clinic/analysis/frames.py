@@ -86,7 +86,10 @@ def vertebra_frame(corners: np.ndarray, above_centroid: np.ndarray | None = None
     full_x = _unit(anterior_mid - posterior_mid)
     full_y = _perpendicular_towards(full_x, superior_mid - inferior_mid)
     full_origin = corners.mean(axis=-2)
-    length = lambda a, b: np.linalg.norm(corners[..., a, :] - corners[..., b, :], axis=-1)  # noqa: E731
+
+    def length(a: int, b: int) -> np.ndarray:
+        return np.linalg.norm(corners[..., a, :] - corners[..., b, :], axis=-1)
+
     full_h = (length(AS, AI) + length(PS, PI)) / 2
     full_d = (length(AS, PS) + length(AI, PI)) / 2
 
@@ -97,7 +100,10 @@ def vertebra_frame(corners: np.ndarray, above_centroid: np.ndarray | None = None
     part_y = _perpendicular_towards(part_x, towards_above)
     part_len = np.linalg.norm(endplate, axis=-1)
 
-    pick = lambda a, b: np.where(superior_only[..., None], a, b) if a.ndim > superior_only.ndim else np.where(superior_only, a, b)  # noqa: E731
+    def pick(partial_value: np.ndarray, full_value: np.ndarray) -> np.ndarray:
+        mask = superior_only[..., None] if partial_value.ndim > superior_only.ndim else superior_only
+        return np.where(mask, partial_value, full_value)
+
     return VertebraFrame(
         origin=pick(superior_mid, full_origin),
         x_axis=pick(part_x, full_x),

@@ -15,7 +15,7 @@ from fcr_clinic.analysis.frames import VertebraFrame, vertebra_frame
 from fcr_clinic.analysis.uncertainty import level_uncertainty
 from fcr_clinic.analysis.reference import ReferenceInterval, reference_intervals
 from fcr_clinic.kinematics import PlanarMotion, planar_motion
-from fcr_clinic.landmarks.model import AI, AS, PI, PS, VERTEBRA_INDEX, VIEWS, Landmarks, level_name
+from fcr_clinic.landmarks.model import AI, PI, VERTEBRA_INDEX, VIEWS, Landmarks, level_name
 from fcr_clinic.landmarks.validation import ValidationReport
 
 #: Column order of levels.csv (CONVENTIONS.md section 4, plus the rotation z-score of issue 4).

@@ -5,7 +5,7 @@ from __future__ import annotations
 import platform
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,6 +16,9 @@ from fcr_clinic.files import read_json, sha256_of
 from fcr_clinic.landmarks.model import VIEWS, Landmarks
 from fcr_clinic.landmarks.reader import find_landmark_file, read_landmarks_csv
 from fcr_clinic.landmarks.validation import ValidationReport, validate_landmarks
+
+if TYPE_CHECKING:
+    from fcr_clinic.imaging import Radiograph, Spacing
 
 
 @dataclass(frozen=True)
@@ -29,8 +32,8 @@ class ViewImage:
     view: str
     path: Path | None
     sha256: str | None
-    spacing: Any
-    radiograph: Any = None
+    spacing: "Spacing"
+    radiograph: "Radiograph | None" = None
     problem: str | None = None
 
     def to_dict(self) -> dict:
@@ -80,7 +83,8 @@ class PatientResult:
                 "motion": "from extension to flexion",
                 "rotation_deg": "positive in flexion: minus the counter-clockwise angle in the (x anterior, "
                                 "y cranial) frame of the lower vertebra",
-                "frame": "lower vertebra: origin mean of its 4 corners, x anterior, y cranial; units of its height h",
+                "frame": "lower vertebra: origin the mean of its 4 corners (the midpoint of its superior endplate when "
+                         "only that is digitised), x anterior, y cranial; units of its height h",
                 "translation": "x of the midpoint of the upper vertebra's inferior endplate in the lower frame / d, "
                                "flexion minus extension",
             },
@@ -119,6 +123,11 @@ class PatientInput:
     notes: tuple[str, ...] = ()  # warnings found while locating the inputs (e.g. conflicting metadata)
 
 
+def patient_id_from_folder(folder: str | Path) -> str:
+    """A patient folder's patient_id: its name (CONVENTIONS.md section 2)."""
+    return Path(folder).resolve().name
+
+
 def read_patient_metadata(folder: Path) -> dict[str, Any]:
     """patient.json (optional): every key is carried into the outputs; mm_per_pixel is checked by
     :func:`fcr_clinic.imaging.resolve_spacing`."""
@@ -137,7 +146,7 @@ def patient_input_from_folder(folder: str | Path, extra_metadata: dict[str, Any]
     notes = tuple(f"{key!r} is {own[key]!r} in patient.json but {metadata[key]!r} in the cohort's participants "
                   "table; patient.json is used" for key in own if key in metadata and own[key] != metadata[key])
     metadata.update(own)
-    return PatientInput(patient_id=folder.resolve().name, landmarks=landmarks,
+    return PatientInput(patient_id=patient_id_from_folder(folder), landmarks=landmarks,
                         images={view: find_view_image(folder, view) for view in VIEWS},
                         metadata=metadata, folder=folder, metadata_file=folder / "patient.json", notes=notes)
 
@@ -152,16 +161,17 @@ def load_view_images(patient: PatientInput) -> tuple[dict[str, ViewImage], list[
     images, warnings = {}, []
     json_mm = patient.metadata.get("mm_per_pixel")
     for view in VIEWS:
-        path, radiograph, problem = patient.images.get(view), None, None
+        path, radiograph, problem, digest = patient.images.get(view), None, None, None
         if path is not None:
             try:
+                digest = sha256_of(path)
                 radiograph = load_radiograph(path)
-            except (InputError, OptionalDependencyError) as exc:
-                problem = str(exc)
-                warnings.append(Problem(str(path), f"image not used ({exc}); the landmark-only analysis still runs",
-                                        field=view, severity="warning"))
+            except (InputError, OptionalDependencyError, OSError) as exc:
+                problem = f"cannot be read: {exc.strerror}" if isinstance(exc, OSError) else str(exc)
+                warnings.append(Problem(str(path), f"image not used ({problem}); the landmark-only analysis still "
+                                                   "runs", field=view, severity="warning"))
         spacing = resolve_spacing(radiograph, json_mm, json_path=patient.metadata_file or "patient.json")
-        images[view] = ViewImage(view, path, sha256_of(path) if path else None, spacing, radiograph, problem)
+        images[view] = ViewImage(view, path, digest, spacing, radiograph, problem)
     return images, warnings
 
 

@@ -36,8 +36,6 @@ class LevelUncertainty:
     fcr_sd_major: np.ndarray
     fcr_sd_minor: np.ndarray
     fcr_ellipse_deg: np.ndarray
-    translation_sd: np.ndarray
-    draws: int
 
 
 def level_uncertainty(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray], frames: dict,
@@ -71,6 +69,4 @@ def level_uncertainty(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]
         fcr_sd_major=major,
         fcr_sd_minor=minor,
         fcr_ellipse_deg=np.degrees(angle),
-        translation_sd=nan_std(kin.translation, axis=0),
-        draws=draws,
     )

@@ -100,24 +100,18 @@ def process_patient(patient: PatientInput, out_dir: str | Path, options: RunOpti
                               unprocessed_files=unprocessed)
     except InputError as exc:
         return PatientOutcome(patient.patient_id, metadata=patient.metadata,
-                              errors=[(p.file, _problem_text(p)) for p in exc.problems])
+                              errors=[(p.file, p.without_file()) for p in exc.problems])
     except FcrClinicError as exc:
         return PatientOutcome(patient.patient_id, metadata=patient.metadata, errors=[(str(patient.landmarks), str(exc))])
-    except OSError as exc:  # the outputs could not be written (permissions, disk full...)
+    except OSError as exc:  # permissions, disk full...: say whether an input or an output was concerned
+        where = Path(exc.filename) if exc.filename else Path(out_dir)
+        writing = Path(out_dir).resolve() in (where.resolve(), *where.resolve().parents)
+        verb = "cannot write the outputs" if writing else "cannot read"
         return PatientOutcome(patient.patient_id, metadata=patient.metadata,
-                              errors=[(str(exc.filename or out_dir), f"cannot write the outputs: {exc.strerror or exc}")])
+                              errors=[(str(where), f"{verb}: {exc.strerror or exc}")])
     except Exception as exc:  # a bug of ours: the patient is listed, not lost
         return PatientOutcome(patient.patient_id, metadata=patient.metadata,
                               errors=[(str(patient.landmarks), f"internal error {type(exc).__name__}: {exc}")])
-
-
-def _problem_text(problem) -> str:
-    where = []
-    if problem.line is not None:
-        where.append(f"line {problem.line}")
-    if problem.field:
-        where.append(f"field '{problem.field}'")
-    return (", ".join(where) + ": " if where else "") + problem.message
 
 
 def _progress(iterable: Iterable, total: int, enabled: bool) -> Iterable:
@@ -154,11 +148,8 @@ def _run_dask(patients: list[PatientInput], out_dir: Path, options: RunOptions) 
         raise UsageError(f"cannot connect to the Dask scheduler {options.dask_scheduler!r}: {exc}") from None
     try:
         futures = client.map(process_patient, patients, out_dir=out_dir, options=options, pure=False)
-        by_key = {f.key: i for i, f in enumerate(futures)}
-        results: list[PatientOutcome | None] = [None] * len(patients)
-        for future in as_completed(futures):
-            results[by_key[future.key]] = future.result()
-            yield results[by_key[future.key]]  # type: ignore[misc]
+        for future in as_completed(futures):  # run_cohort puts the outcomes back in cohort order
+            yield future.result()
     finally:
         client.close()
 
@@ -178,7 +169,7 @@ def run_cohort(cohort: Cohort, out_dir: str | Path, options: RunOptions = RunOpt
     outcomes = []
     for entry in cohort.entries:
         if entry.problem is not None:
-            outcomes.append(PatientOutcome(entry.patient_id, errors=[(p.file, _problem_text(p))
+            outcomes.append(PatientOutcome(entry.patient_id, errors=[(p.file, p.without_file())
                                                                      for p in entry.problem.problems]))
         else:
             outcomes.append(by_id[entry.patient_id])

@@ -115,6 +115,10 @@ class CohortSummary:
     groups: dict[str, str]  # patient_id -> group
 
 
+#: Labels the summary uses itself (the whole cohort; patients without a group in plots).
+RESERVED_GROUPS = ("all", "no group")
+
+
 def _is_group(value) -> bool:
     """A usable group label: a non-empty string, or a finite number (lists, NaN, '' are not groups)."""
     if isinstance(value, bool) or value is None:
@@ -124,9 +128,15 @@ def _is_group(value) -> bool:
     return isinstance(value, str) and value.strip() != ""
 
 
+def _group_label(value) -> str:
+    """The group's label; one that would read as the whole cohort is marked as a group."""
+    label = str(value).strip()
+    return f"group '{label}'" if label.lower() in RESERVED_GROUPS else label
+
+
 def cohort_summary(result) -> CohortSummary:
     """Statistics of a :class:`fcr_clinic.cohort.runner.CohortResult`."""
-    groups = {o.patient_id: str(o.metadata["group"]).strip() for o in result.outcomes if _is_group(o.metadata.get("group"))}
+    groups = {o.patient_id: _group_label(o.metadata["group"]) for o in result.outcomes if _is_group(o.metadata.get("group"))}
     rows = result.rows
     comparisons = compare_groups(rows, groups) if len(set(groups.values())) >= 2 else []
     return CohortSummary(summarise_rows(rows, groups), comparisons, groups)

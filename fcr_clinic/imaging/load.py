@@ -5,14 +5,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import InputError, Problem
+from ..landmarks.model import VIEWS  # one vocabulary of views
 from .radiograph import Radiograph
 
 __all__ = ["load_radiograph", "find_view_image", "detect_format", "IMAGE_SUFFIXES", "VIEWS"]
 
 #: Suffixes (lower case) of view images; a DICOM may also have no suffix at all.
 IMAGE_SUFFIXES: tuple[str, ...] = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".dcm")
-
-VIEWS: tuple[str, ...] = ("flexion", "extension")
 
 _DICOM_PREAMBLE = 128
 _SIGNATURES: tuple[tuple[bytes, str], ...] = (

@@ -7,13 +7,11 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure
 
-from fcr_clinic.files import write_bytes
+from fcr_clinic.plotting.output import save_png
 
 
 def plot_marker_motion(result, path: str | Path) -> Path:
     """Draw markers before (open) and after (filled), their displacement and the helical axis."""
-    import io
-
     fig = Figure(figsize=(7, 6), dpi=120)
     ax = fig.add_subplot(projection="3d")
     before, after = result.before, result.after
@@ -38,6 +36,4 @@ def plot_marker_motion(result, path: str | Path) -> Path:
     ax.set_title(f"{result.before_path.name} → {result.after_path.name}\nRMS residual {float(result.motion.residual):.3g}",
                  fontsize=10)
     ax.legend(loc="upper left", fontsize=8)
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", metadata={"Software": None})
-    return write_bytes(path, buffer.getvalue())
+    return save_png(fig, path)

@@ -34,7 +34,7 @@ def _panel(ax: Axes, levels: list[LevelResult], reference: dict[str, ReferenceIn
                     va="center", fontsize=FONT_SIZE - 1, color=GREY, style="italic")
             continue
         style = status_marker(level.status, colour=BLACK)
-        ax.plot(value, row, ls="none", marker="D" if level.status == "ok" else "D", ms=6.5, mfc=style.facecolor,
+        ax.plot(value, row, ls="none", marker="D", ms=6.5, mfc=style.facecolor,
                 mec=style.edgecolor, mew=0.8 if level.status == "ok" else 1.6, zorder=3)
         if ref is None:
             ax.text(value, row + 0.38, "no reference", ha="center", va="bottom", fontsize=FONT_SIZE - 1.5, color=GREY)

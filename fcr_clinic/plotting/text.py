@@ -38,11 +38,17 @@ def flag_words(flag: str) -> str:
 
 
 def status_sentence(level: LevelResult) -> str:
-    """One plain sentence: the level, its status and why (the analysis' own message)."""
-    words = {"ok": "usable", "unreliable": "not reliable", "failed": "failed"}[level.status] \
-        if level.status in STATUS_WORDS else level.status
-    sentence = f"{level.level}: {words}"
-    return f"{sentence}: {level.message}." if level.message else f"{sentence}."
+    """One plain sentence: the level, its status and why (the analysis' own message, else its flags)."""
+    if level.status == "ok":
+        return f"{level.level}: ok, rotation {fmt(level.rotation_deg, 1, '°')}."
+    verdict = "unreliable (numbers given, not to be trusted)" if level.status == "unreliable" else "failed (no numbers)"
+    reason = level.message or "; ".join(flag_words(f) for f in level.flags)
+    return f"{level.level}: {verdict}: {reason}." if reason else f"{level.level}: {verdict}."
+
+
+def with_mm(dimensionless: str, mm: float | None) -> str:
+    """'0.12 h (3.4 mm)', or the dimensionless text alone when uncalibrated."""
+    return dimensionless if mm is None else f"{dimensionless} ({fmt(mm, 1, ' mm')})"
 
 
 def key_numbers(level: LevelResult) -> list[tuple[str, str]]:
@@ -51,9 +57,6 @@ def key_numbers(level: LevelResult) -> list[tuple[str, str]]:
     Rotation in degrees (positive in flexion), FCR in units of the lower vertebra's height h (and mm
     when calibrated), scale, residual (h), translation in units of depth d (and mm).
     """
-    def with_mm(dimensionless: str, mm: float | None) -> str:
-        return dimensionless if mm is None else f"{dimensionless} ({fmt(mm, 1, ' mm')})"
-
     rotation = fmt(level.rotation_deg, 1, "°")
     if level.rotation_sd_deg is not None:
         rotation += f" ± {fmt(level.rotation_sd_deg, 1, '°')} (1 SD)"

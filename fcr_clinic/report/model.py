@@ -22,7 +22,7 @@ from fcr_clinic.plotting.level import plot_level
 from fcr_clinic.plotting.output import png_bytes
 from fcr_clinic.plotting.overlay import plot_view_overlay
 from fcr_clinic.plotting.reference import plot_levels_vs_reference
-from fcr_clinic.plotting.text import STATUS_MEANINGS, STATUS_WORDS, flag_words, fmt
+from fcr_clinic.plotting.text import STATUS_MEANINGS, STATUS_WORDS, flag_words, fmt, status_sentence
 
 DISCLAIMER = ("Research tool, not a diagnostic device. The numbers depend on the digitised landmarks; "
               "check the overlays before using them, and do not base a diagnosis or treatment on this report alone.")
@@ -179,16 +179,8 @@ def _summary_section(result: PatientResult) -> Section:
     counts = {s: sum(lv.status == s for lv in result.levels) for s in STATUS_WORDS}
     overview = (f"{len(result.levels)} level(s) analysed, from extension to flexion: "
                 f"{counts['ok']} ok, {counts['unreliable']} unreliable, {counts['failed']} failed.")
-    items = tuple(_status_sentence(lv) for lv in result.levels)
+    items = tuple(status_sentence(lv) for lv in result.levels)
     return Section("Summary", (Paragraph(overview), BulletList(items)))
-
-
-def _status_sentence(level: LevelResult) -> str:
-    if level.status == "ok":
-        return f"{level.level}: ok, rotation {fmt(level.rotation_deg, 1, '°')}."
-    verdict = "unreliable (numbers given, not to be trusted)" if level.status == "unreliable" else "failed (no numbers)"
-    reason = level.message or "; ".join(flag_words(f) for f in level.flags)
-    return f"{level.level}: {verdict}: {reason}." if reason else f"{level.level}: {verdict}."
 
 
 def _overlay_section(result: PatientResult) -> Section:
@@ -197,10 +189,6 @@ def _overlay_section(result: PatientResult) -> Section:
                          "unreliable).", f"{view} radiograph with landmarks and centres of rotation")
                    for view in VIEWS)
     return Section("Radiographs with landmarks", (ImageRow(images),))
-
-
-def _with_mm(dimensionless: str, mm: float | None) -> str:
-    return dimensionless if mm is None else f"{dimensionless} ({fmt(mm, 1, ' mm')})"
 
 
 def _with_sd(value: float | None, sd: float | None, digits: int) -> str:
