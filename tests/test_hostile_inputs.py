@@ -233,3 +233,21 @@ def test_a_group_called_all_does_not_replace_the_whole_cohort(tmp_path):
     assert main(["cohort", str(root), "--out", str(out), "--quiet", "--no-reports"]) == 0
     rows = [r for r in rows_of(out / "summary.csv") if r["measure"] == "rotation_deg" and r["level"] == "L3-L4"]
     assert {r["group"]: r["n_levels"] for r in rows} == {"all": "2", "group 'all'": "1", "control": "1"}
+
+
+def test_dicom_without_pixels_keeps_its_header_calibration(tmp_path, capsys):
+    import pydicom
+
+    from fcr_clinic.phantom import generate_spine
+    from fcr_clinic.phantom import write_patient as write_phantom
+
+    folder = write_phantom(tmp_path / "D1", generate_spine(11, "lumbar"), noise_mm=0.0, image_format="dicom")
+    ds = pydicom.dcmread(folder / "flexion.dcm")
+    del ds.PixelData
+    ds.save_as(folder / "flexion.dcm")
+    out = tmp_path / "o"
+    code, text = run(capsys, "analyze", str(folder), "--out", str(out), "--no-reports")
+    assert code == 0 and "its header calibration is used" in text
+    images = json.loads((out / "D1" / "result.json").read_text())["inputs"]["images"]
+    assert images["flexion"]["spacing_source"] == images["extension"]["spacing_source"] != "none"
+    assert images["flexion"]["problem"]

@@ -156,21 +156,24 @@ def load_view_images(patient: PatientInput) -> tuple[dict[str, ViewImage], list[
 
     Images are always read (also for tables only), so a bad radiograph or its calibration is found
     the same way whatever outputs are asked for."""
-    from fcr_clinic.imaging import load_radiograph, resolve_spacing
+    from fcr_clinic.imaging import detect_format, load_radiograph, read_dicom_spacing, resolve_spacing
 
     images, warnings = {}, []
     json_mm = patient.metadata.get("mm_per_pixel")
     for view in VIEWS:
-        path, radiograph, problem, digest = patient.images.get(view), None, None, None
+        path, radiograph, problem, digest, header = patient.images.get(view), None, None, None, None
         if path is not None:
             try:
                 digest = sha256_of(path)
                 radiograph = load_radiograph(path)
             except (InputError, OptionalDependencyError, OSError) as exc:
                 problem = f"cannot be read: {exc.strerror}" if isinstance(exc, OSError) else str(exc)
-                warnings.append(Problem(str(path), f"image not used ({problem}); the landmark-only analysis still "
-                                                   "runs", field=view, severity="warning"))
-        spacing = resolve_spacing(radiograph, json_mm, json_path=patient.metadata_file or "patient.json")
+                if not isinstance(exc, OSError) and detect_format(path) == "dicom":
+                    header = read_dicom_spacing(path)  # its calibration still holds for the landmarks
+                kept = "; its header calibration is used" if header is not None else ""
+                warnings.append(Problem(str(path), f"image not used ({problem}){kept}; the landmark-only analysis "
+                                                   "still runs", field=view, severity="warning"))
+        spacing = resolve_spacing(radiograph or header, json_mm, json_path=patient.metadata_file or "patient.json")
         images[view] = ViewImage(view, path, digest, spacing, radiograph, problem)
     return images, warnings
 

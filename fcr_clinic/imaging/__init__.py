@@ -26,11 +26,14 @@ from .calibration import (
     compare_view_spacings,
     resolve_spacing,
 )
+from .dicom import DicomSpacingHeader, read_dicom_spacing
 from .load import IMAGE_SUFFIXES, VIEWS, detect_format, find_view_image, load_radiograph
 from .processing import downsample_for_display, to_display_uint8
 from .radiograph import FORMATS, NOTES, Radiograph
 
 __all__ = [
+    "DicomSpacingHeader",
+    "read_dicom_spacing",
     "ANISOTROPY_RTOL",
     "FORMATS",
     "IMAGE_SUFFIXES",

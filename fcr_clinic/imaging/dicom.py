@@ -26,6 +26,7 @@ Decisions:
 from __future__ import annotations
 
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -344,3 +345,35 @@ def read_dicom(path: Path) -> Radiograph:
         identifiers=_identifiers(ds),
         notes=tuple(notes),
     )
+
+
+@dataclass(frozen=True)
+class DicomSpacingHeader:
+    """The spacing attributes of a DICOM header whose pixels could not be used (same names as
+    :class:`Radiograph`, so :func:`fcr_clinic.imaging.resolve_spacing` accepts it)."""
+
+    path: Path
+    pixel_spacing_mm: tuple[float, float] | None
+    imager_pixel_spacing_mm: tuple[float, float] | None
+    magnification_factor: float | None
+
+
+def read_dicom_spacing(path: str | Path) -> DicomSpacingHeader | None:
+    """Read only the header's spacing (no pixels); None when the file has no readable DICOM header.
+
+    The landmarks are pixel coordinates of this file, so its header calibration stays valid even
+    when its pixel data is missing or cannot be decoded.
+    """
+    path = Path(path)
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ds = pydicom.dcmread(path, stop_before_pixels=True, force=True)
+    except Exception:  # not DICOM at all: no calibration to recover
+        return None
+    notes: list[str] = []
+    pixel, imager = _pair(ds, "PixelSpacing", notes), _pair(ds, "ImagerPixelSpacing", notes)
+    magnification = _float_or_none(ds, "EstimatedRadiographicMagnificationFactor")
+    if pixel is None and imager is None:
+        return None
+    return DicomSpacingHeader(path, pixel, imager, magnification)
