@@ -320,7 +320,7 @@ def compute_levels(
             reasons.append(f"computed from {int(motion.n_points[i])} of 4 corners of {upper}")
         if not calibrated:
             flags.append("uncalibrated")
-        flags.extend(f for f in spacing_flags if f not in flags)
+        flags.extend(spacing_flags)  # duplicates go with dict.fromkeys below
         rot = float(rotation_deg[i])
         if abs(rot) < settings.min_rotation_deg:
             flags.append("small_rotation")
@@ -350,9 +350,9 @@ def compute_levels(
         rotation_z = None
         if ref is not None:
             rotation_z = (rot - ref.rotation_mean_deg) / ref.rotation_sd_deg
-            outside = not (ref.rotation_low_deg <= rot <= ref.rotation_high_deg)
+            outside = ref.position("rotation_deg", rot) != "within"
             if trans is not None:
-                outside |= not (ref.translation_low <= trans <= ref.translation_high)
+                outside |= ref.position("translation", trans) != "within"
             if outside:
                 flags.append("outside_reference_range")
         unreliable = bool(set(flags) & UNRELIABLE_FLAGS)

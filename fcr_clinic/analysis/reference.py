@@ -27,6 +27,19 @@ class ReferenceInterval:
     translation_low: float
     translation_high: float
 
+    def limits(self, measure: str) -> tuple[float, float, float] | None:
+        """(low, high, mean) of ``'rotation_deg'`` or ``'translation'``; None for other measures."""
+        if measure == "rotation_deg":
+            return self.rotation_low_deg, self.rotation_high_deg, self.rotation_mean_deg
+        if measure == "translation":
+            return self.translation_low, self.translation_high, self.translation_mean
+        return None
+
+    def position(self, measure: str, value: float) -> str:
+        """'below', 'within' or 'above' the interval of a measure (the interval's ends are within)."""
+        low, high, _ = self.limits(measure)
+        return "below" if value < low else "above" if value > high else "within"
+
 
 @lru_cache(maxsize=1)
 def reference_intervals() -> dict[str, ReferenceInterval]:

@@ -126,14 +126,6 @@ _MEASURE_LABELS = {
 }
 
 
-def _reference_limits(ref: ReferenceInterval, measure: str) -> tuple[float, float, float] | None:
-    if measure == "rotation_deg":
-        return ref.rotation_low_deg, ref.rotation_high_deg, ref.rotation_mean_deg
-    if measure == "translation":
-        return ref.translation_low, ref.translation_high, ref.translation_mean
-    return None
-
-
 def plot_cohort_measure(rows: list[dict], groups: dict[str, str], summary_rows: list[dict], measure: str,
                         reference: dict[str, ReferenceInterval] | None = None, width_in: float = 7.0) -> Figure:
     """Per level, the distribution of one measure by group: jittered points and the summary's box.
@@ -171,7 +163,7 @@ def plot_cohort_measure(rows: list[dict], groups: dict[str, str], summary_rows: 
     any_unreliable, any_reference = False, False
     for i, level in enumerate(levels):
         ref = reference.get(level)
-        limits = _reference_limits(ref, measure) if ref is not None else None
+        limits = ref.limits(measure) if ref is not None else None
         if limits is not None:
             low, high, mean = limits
             ax.add_patch(Rectangle((low, i - band / 2), high - low, band, facecolor=REFERENCE_BAND, lw=0, zorder=0))

@@ -22,9 +22,7 @@ def _panel(ax: Axes, levels: list[LevelResult], reference: dict[str, ReferenceIn
     for row, level in enumerate(levels):
         ref = reference.get(level.level)
         if ref is not None:
-            low, high, mean = ((ref.rotation_low_deg, ref.rotation_high_deg, ref.rotation_mean_deg)
-                               if measure == "rotation" else
-                               (ref.translation_low, ref.translation_high, ref.translation_mean))
+            low, high, mean = ref.limits("rotation_deg" if measure == "rotation" else "translation")
             ax.fill_betweenx([row - _BAND_HALF_HEIGHT, row + _BAND_HALF_HEIGHT], low, high, color=REFERENCE_BAND,
                              lw=0, zorder=1)
             ax.plot([mean, mean], [row - _BAND_HALF_HEIGHT, row + _BAND_HALF_HEIGHT], color=BLUE, lw=1.4, zorder=2)

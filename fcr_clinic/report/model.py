@@ -16,7 +16,8 @@ import matplotlib
 from fcr_clinic import __version__
 from fcr_clinic.analysis.levels import AnalysisSettings, LevelResult
 from fcr_clinic.analysis.patient import PatientResult, ViewImage, software_versions
-from fcr_clinic.analysis.reference import REFERENCE_CITATION, REFERENCE_TRANSLATION_NOTE, reference_intervals
+from fcr_clinic.analysis.reference import (REFERENCE_CITATION, REFERENCE_TRANSLATION_NOTE, ReferenceInterval,
+                                          reference_intervals)
 from fcr_clinic.landmarks.model import VIEWS
 from fcr_clinic.plotting.level import plot_level
 from fcr_clinic.plotting.output import png_bytes
@@ -268,10 +269,13 @@ def _level_figures_section(result: PatientResult) -> Section:
     return Section("Motion of each level", tuple(blocks))
 
 
-def _verdict(value: float | None, low: float, high: float, status: str) -> str:
+_POSITION_WORDS = {"below": "below (rigidity)", "above": "above (instability)", "within": "within"}
+
+
+def _verdict(ref: ReferenceInterval, measure: str, value: float | None, status: str) -> str:
     if value is None:
         return "–"
-    words = ("below (rigidity)" if value < low else "above (instability)" if value > high else "within")
+    words = _POSITION_WORDS[ref.position(measure, value)]
     return words if status == "ok" else f"{words}; {status}"
 
 
@@ -286,9 +290,9 @@ def _reference_section(result: PatientResult) -> Section:
         else:
             rows.append((lv.level, fmt(lv.rotation_deg, 1),
                          f"{fmt(ref.rotation_low_deg, 1)} to {fmt(ref.rotation_high_deg, 1)}",
-                         _verdict(lv.rotation_deg, ref.rotation_low_deg, ref.rotation_high_deg, lv.status),
+                         _verdict(ref, "rotation_deg", lv.rotation_deg, lv.status),
                          fmt(lv.translation, 3), f"{fmt(ref.translation_low, 3)} to {fmt(ref.translation_high, 3)}",
-                         _verdict(lv.translation, ref.translation_low, ref.translation_high, lv.status)))
+                         _verdict(ref, "translation", lv.translation, lv.status)))
         statuses.append(lv.status)
     table = Table(("Level", "Rotation (°)", "Reference (°)", "Rotation vs reference", "Translation (d)",
                    "Reference (d)", "Translation vs reference"), tuple(rows),
