@@ -62,6 +62,31 @@ def wait_for(driver, script: str, timeout: float = 10.0, *args):
         time.sleep(0.05)
 
 
+def _retry_stale(action, timeout: float = 10.0):
+    """Run ``action`` until no StaleElementReferenceException: the page re-renders its lists while results
+    arrive, so an element found a moment ago may have been replaced (seen under a loaded machine)."""
+    from selenium.common.exceptions import StaleElementReferenceException
+
+    deadline = time.monotonic() + timeout
+    while True:
+        try:
+            return action()
+        except StaleElementReferenceException:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
+def click(driver, selector: str, timeout: float = 10.0) -> None:
+    """Click the element that matches a CSS selector, finding it again if the page replaced it."""
+    _retry_stale(lambda: driver.find_element("css selector", selector).click(), timeout)
+
+
+def text_of(driver, selector: str, timeout: float = 10.0) -> str:
+    """The text of the element that matches a CSS selector, finding it again if the page replaced it."""
+    return _retry_stale(lambda: driver.find_element("css selector", selector).text, timeout)
+
+
 def wait_ready(driver, timeout: float = 15.0) -> None:
     """The patient is loaded and its first results are shown."""
     wait_for(driver, "return document.body.dataset.state === 'ready' && "

@@ -1,7 +1,7 @@
 """Hand-made spines with a designed motion, for analysis tests (independent of the phantom).
 
 A vertebra is a rectangle-ish quadrilateral in its own body frame (x anterior, y cranial, mm).  The
-motion of each level is designed in the lower vertebra's frame as defined by CONVENTIONS.md, so
+motion of each level is designed in the lower vertebra's frame as defined in the README's Conventions, so
 the expected numbers are known by construction.
 """
 
@@ -49,7 +49,6 @@ def build_spine(names=("L3", "L4", "L5"), flexion_deg=(8.0, 6.0), fcr_in_h=((0.1
     n = len(names)
     ext = {}
     # build the extension spine from the bottom up
-    pose = np.eye(3)
     lowest = names[-1]
     ext[lowest] = body()
     for i in range(n - 2, -1, -1):

@@ -1,4 +1,4 @@
-"""Per-patient analysis on hand-made spines with a designed motion (CONVENTIONS.md sections 3-4)."""
+"""Per-patient analysis on hand-made spines with a designed motion (the README's Conventions)."""
 
 import json
 

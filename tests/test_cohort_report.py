@@ -372,3 +372,40 @@ def test_run_cohort_with_outputs_writes_the_cohort_report(tmp_path):
     assert {"cohort_report.pdf", "cohort_report.html", *PLOTS} <= names
     html = (tmp_path / "out" / "cohort_report.html").read_text(encoding="utf-8")
     assert "P900" in html
+
+
+# ----------------------------------------------------------------------------- region-aware texts
+def _cervical(n: int) -> CohortResult:
+    """A cervical cohort as the runner gives it: no reference, and no uncertainty (uncalibrated)."""
+    rng = np.random.default_rng(3)
+    outcomes = []
+    for i in range(n):
+        pid = f"C{i:03d}"
+        rows = []
+        for upper, lower in (("C3", "C4"), ("C4", "C5"), ("C5", "C6")):
+            row = {c: None for c in LEVEL_COLUMNS}
+            row.update(patient_id=pid, level=f"{upper}-{lower}", upper=upper, lower=lower, region="cervical",
+                       status="ok", fcr_status="ok", reference_frame="body", flags="uncalibrated", message="",
+                       rotation_deg=float(rng.normal(12, 4)), fcr_x=float(rng.normal(0, 0.2)),
+                       fcr_y=float(rng.normal(-0.5, 0.2)), translation=float(rng.normal(0.1, 0.03)),
+                       scale=1.0, residual=0.05)
+            rows.append(row)
+        outcomes.append(PatientOutcome(pid, rows=rows, metadata={"group": ("a", "b")[i % 2]}))
+    return CohortResult(outcomes, [])
+
+
+def test_a_cervical_cohort_report_cites_no_lumbar_reference():
+    result = _cervical(8)
+    text = model_text(build_cohort_report_model(result, cohort_summary(result)))  # with the figures' captions
+    for lumbar in ("Abbott JH", "BMC Musculoskeletal", "Table 5", "rigidity", "reference interval (mean ± 2 SD)",
+                   "lumbar", REFERENCE_TRANSLATION_NOTE):
+        assert lumbar not in text, lumbar
+    assert "no reference data for these regions are shipped" in text
+    # no uncertainty was computed: the method must not claim Monte Carlo draws
+    assert "Monte Carlo draws" not in text and "Uncertainty: not computed" in text
+
+
+def test_a_lumbar_cohort_report_cites_its_reference(fixture_model):
+    text = model_text(fixture_model)
+    assert "Abbott JH" in text and REFERENCE_TRANSLATION_NOTE in text
+    assert "2000 Monte Carlo draws" in text

@@ -166,3 +166,20 @@ def test_dicom_pair_from_two_patients_gives_views_mismatch(tmp_path):
     assert all("different PatientIDs" in lv.message for lv in result.levels)
     assert "SOMEONE" not in str(result.views_check.to_dict())
     assert not any("views_mismatch" in lv.flags for lv in analyze_patient(FIXTURES / "P003").levels)
+
+
+def _method_items(result) -> str:
+    from fcr_clinic.report import build_report_model
+
+    model = build_report_model(result)
+    method = next(s for s in model.sections if s.title == "Method and conventions")
+    return " ".join(method.blocks[0].items)
+
+
+def test_the_method_states_what_was_computed_for_this_patient():
+    computed = _method_items(analyze_patient(FIXTURES / "P001"))
+    assert "repeated for 2000 Monte Carlo draws" in computed and "Abbott JH" in computed
+    no_draws = _method_items(analyze_patient(FIXTURES / "P001", AnalysisSettings(uncertainty_draws=0)))
+    assert "Monte Carlo draws" not in no_draws and "Uncertainty: not computed (--uncertainty-draws 0)" in no_draws
+    assert "residual and lower vertebra's shape are judged against the digitisation noise" in no_draws
+    assert "Findings: the value of rotation" in no_draws  # no interval without an uncertainty

@@ -1,6 +1,5 @@
 """Every class of bad landmark input: a message naming file, line and problem; strict vs lenient."""
 
-import numpy as np
 import pytest
 
 from fcr_clinic.analysis.levels import AnalysisSettings

@@ -2,7 +2,7 @@
 
 The truth is checked against an independent computation written here with plain numpy complex
 arithmetic (not the phantom's own frame code): the frame of the lower vertebra from the corner labels
-(CONVENTIONS.md section 3), the corners normalised by h, and the planar least-squares motion
+(the README's Conventions), the corners normalised by h, and the planar least-squares motion
 a = (E^H F) / (E^H E) of the centred complex vectors, mapping extension onto flexion.
 """
 

@@ -97,3 +97,41 @@ def test_user_thresholds_add_to_the_error_model_checks():
                             AnalysisSettings(max_scale_deviation=0.0, max_residual=0.0)).levels
     assert not any("scale_out_of_range" in lv.flags for lv in levels)
     assert all({"scale_out_of_range", "high_residual"} <= set(lv.flags) for lv in strict)
+    # the message names the limit that was crossed: the run's own, not the noise model's
+    for lv in strict:
+        assert "by more than the limit 0 set for this run" in lv.message, lv.message
+        unit = "e" if lv.reference_frame == "superior_endplate" else "h"  # the frame's unit
+        assert f"exceeds the limit 0 {unit} set for this run" in lv.message, lv.message
+        assert "digitisation noise explains" not in lv.message
+
+
+def _sound_phantom(seed: int = 21):
+    patient = generate_spine(seed, "lumbar")
+    corners = {}
+    for r in landmark_rows(patient, noise_mm=NOISE_MM):
+        corners.setdefault(r.view, {}).setdefault(r.vertebra, np.full((4, 2), np.nan))[CORNERS.index(r.corner)] = \
+            (r.x, r.y)
+    return Landmarks(Path("p.csv"), corners), {v: (patient.films[v].mm_per_pixel,) * 2 for v in VIEWS}
+
+
+def test_without_an_error_model_a_message_names_the_fixed_limit():
+    landmarks, _ = _sound_phantom()
+    uncalibrated = {v: None for v in VIEWS}
+    # a fixed limit of 0.15 h, quoted as such: 0.001 h set by the user on top of it fires too
+    levels = measure_levels(landmarks, validate_landmarks(landmarks), uncalibrated,
+                            AnalysisSettings(max_residual=0.001)).levels
+    assert all("high_residual" in lv.flags and "the limit 0.001 " in lv.message and "set for this run" in lv.message
+               for lv in levels)
+    assert not any("digitisation noise explains" in lv.message for lv in levels)
+
+
+def test_with_no_draws_the_residual_keeps_its_noise_model_and_scale_its_fixed_limit():
+    landmarks, mm = _sound_phantom()
+    validation = validate_landmarks(landmarks)
+    with_draws = measure_levels(landmarks, validation, mm, AnalysisSettings()).levels
+    no_draws = measure_levels(landmarks, validation, mm, AnalysisSettings(uncertainty_draws=0)).levels
+    # the chi-square residual limit needs only the corner SD: the same flag with or without draws
+    assert [("high_residual" in a.flags) for a in with_draws] == [("high_residual" in b.flags) for b in no_draws]
+    assert all(b.rotation_sd_deg is None for b in no_draws)
+    strict = measure_levels(landmarks, validation, mm, AnalysisSettings(uncertainty_draws=0, max_residual=0.0)).levels
+    assert all("set for this run" in lv.message for lv in strict)

@@ -17,8 +17,8 @@ from fcr_clinic.landmarks.model import CORNERS, VIEWS
 from fcr_clinic.landmarks.reader import read_landmarks
 from fcr_clinic.landmarks.validation import validate_landmarks
 from fcr_clinic.review import ReviewServer, open_review
-from review_browser import (WINDOW, browser_paths, click_image, drag_image, level_cell, make_driver, page_landmarks,
-                            wait_for, wait_ready, wait_results)
+from review_browser import (WINDOW, browser_paths, click, click_image, drag_image, level_cell, make_driver,
+                            page_landmarks, text_of, wait_for, wait_ready, wait_results)
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures" / "cohort"
 
@@ -104,14 +104,14 @@ def test_digitise_a_missing_vertebra_by_clicks_then_save(driver, serve, tmp_path
     assert level_cell(driver, "L4-L5", "rotation") is None  # no level without L4 on both films
     _shot(driver, tmp_path / "missing.png")
 
-    driver.find_element("css selector", "#film-flexion canvas").click()  # the flexion film becomes active
-    driver.find_element("css selector", "#next-vertebra").click()        # L4: on extension, missing here
-    prompt = driver.find_element("css selector", "#prompt").text
+    click(driver, "#film-flexion canvas")  # the flexion film becomes active
+    click(driver, "#next-vertebra")        # L4: on extension, missing here
+    prompt = text_of(driver, "#prompt")
     assert "L4" in prompt and "anterior superior (AS)" in prompt and "flexion" in prompt
     for i, name in enumerate(CORNERS):
         click_image(driver, "flexion", *truth[name])
         if i < 3:
-            assert CORNERS[i + 1].replace("_", " ") in driver.find_element("css selector", "#prompt").text
+            assert CORNERS[i + 1].replace("_", " ") in text_of(driver, "#prompt")
     wait_results(driver)
     assert wait_for(driver, "return document.querySelector(\"#levels tr[data-level='L4-L5'] .rotation\")?.textContent")
     placed = page_landmarks(driver)["flexion"]["L4"]
@@ -120,7 +120,7 @@ def test_digitise_a_missing_vertebra_by_clicks_then_save(driver, serve, tmp_path
     image = _shot(driver, tmp_path / "placed.png")
     _assert_not_blank(image)
 
-    driver.find_element("css selector", "#save").click()
+    click(driver, "#save")
     wait_for(driver, "return document.querySelector('#dirty-state').textContent === 'saved'")
     levels, saved = _library(folder)
     np.testing.assert_allclose(saved.corners["flexion"]["L4"], placed, rtol=1e-9)
@@ -142,7 +142,7 @@ def test_drag_a_corner_and_the_table_shows_the_library_number(driver, serve, tmp
     assert after != before
     moved = page_landmarks(driver)["flexion"]["L2"][2]
     assert abs(moved[0] - end[0]) < 1.5 and abs(moved[1] - end[1]) < 1.5
-    assert driver.find_element("css selector", "#dirty-state").text == "unsaved changes"
+    assert text_of(driver, "#dirty-state") == "unsaved changes"
     # closing the tab now would warn
     assert driver.execute_script("const e = new Event('beforeunload', {cancelable: true}); window.dispatchEvent(e);"
                                  "return e.defaultPrevented;")
@@ -162,7 +162,7 @@ def test_drag_a_corner_and_the_table_shows_the_library_number(driver, serve, tmp
                                      "return e.defaultPrevented;")
 
     # undo brings the corner back (an unsaved change again)
-    driver.find_element("css selector", "#undo").click()
+    click(driver, "#undo")
     wait_results(driver)
     assert level_cell(driver, "L2-L3", "rotation") == before
 
@@ -175,15 +175,15 @@ def test_restore_the_previous_version_from_the_history(driver, serve, tmp_path):
     lm = page_landmarks(driver)
     drag_image(driver, "extension", lm["extension"]["L3"][0], (lm["extension"]["L3"][0][0] - 20, lm["extension"]["L3"][0][1]))
     wait_results(driver)
-    driver.find_element("css selector", "#save").click()
+    click(driver, "#save")
     wait_for(driver, "return document.querySelector('#dirty-state').textContent === 'saved'")
     assert (folder / "landmarks.csv").read_bytes() != original
 
-    driver.find_element("css selector", "#show-history").click()
+    click(driver, "#show-history")
     wait_for(driver, "return document.querySelector('#history').open && "
                      "document.querySelectorAll('#history-table tr[data-version]').length === 1")
     _shot(driver, tmp_path / "history.png")
-    driver.find_element("css selector", "#history-table tr[data-version] button").click()
+    click(driver, "#history-table tr[data-version] button")
     driver.switch_to.alert.accept()
     wait_for(driver, "return !document.querySelector('#history').open && document.body.dataset.state === 'ready' && "
                      "document.querySelector('#save-state').textContent.startsWith('Restored')")
@@ -225,15 +225,15 @@ def test_a_hostile_patient_id_is_shown_as_text(driver, serve, tmp_path):
     assert not driver.execute_script("return window.pwned")
     assert not driver.find_elements("css selector", "#patients img, header img, #films img")
     index = names.index(hostile)
-    driver.find_elements("css selector", "#patient-list button")[index].click()
+    click(driver, f"#patient-list li:nth-child({index + 1}) button")
     wait_for(driver, f"return document.body.dataset.state === 'ready' && window.fcrReview.state.index === {index}")
-    assert driver.find_element("css selector", "#patient-id").text == hostile
+    assert text_of(driver, "#patient-id") == hostile
     assert not driver.execute_script("return window.pwned")
     # next/previous and the reviewed mark
-    driver.find_element("css selector", "#next-patient").click()
+    click(driver, "#next-patient")
     wait_for(driver, f"return document.body.dataset.state === 'ready' && window.fcrReview.state.index === {index + 1}")
     wait_results(driver)
-    driver.find_element("css selector", "#reviewed").click()
+    click(driver, "#reviewed")
     wait_for(driver, "return document.querySelector('#save-state').textContent.startsWith('Marked reviewed')")
     assert (cohort / names[index + 1] / ".fcr_review" / "reviewed.json").is_file()
     status = driver.execute_script("return document.querySelectorAll('#patient-list .status')[arguments[0]].textContent",
@@ -251,21 +251,21 @@ def test_copy_a_vertebra_to_the_other_film_window_and_zoom(driver, serve, tmp_pa
     truth = _without(folder, "flexion", "L4")
     srv = serve(folder)
     _open(driver, srv)
-    driver.find_element("css selector", "#vertebrae button[aria-label='Select L4']").click()
-    driver.find_element("css selector", "#copy-other").click()  # the same as the key C
+    click(driver, "#vertebrae button[aria-label='Select L4']")
+    click(driver, "#copy-other")  # the same as the key C
     wait_for(driver, "return (window.fcrReview.state.lm.flexion.L4 || []).length === 4")
     wait_results(driver)
     proposed = np.array(page_landmarks(driver)["flexion"]["L4"])
     assert np.abs(proposed - [truth[c] for c in CORNERS]).max() < 6  # px: within the clicks' own noise
-    assert "image registration" in driver.find_element("css selector", "#prompt").text
+    assert "image registration" in text_of(driver, "#prompt")
     assert level_cell(driver, "L4-L5", "rotation") not in (None, "—")
 
     film = "window.fcrReview.films.flexion"
     window_before = driver.execute_script(f"return {film}.win.high - {film}.win.low")
-    driver.find_element("css selector", "#wl-mode").click()
+    click(driver, "#wl-mode")
     drag_image(driver, "flexion", (100, 100), (160, 100))
     assert driver.execute_script(f"return {film}.win.high - {film}.win.low") > 1.2 * window_before
     scale = driver.execute_script(f"return {film}.scale")
-    driver.find_element("css selector", "#film-flexion .zoom-in").click()
+    click(driver, "#film-flexion .zoom-in")
     assert driver.execute_script(f"return {film}.scale") == pytest.approx(1.25 * scale)
     assert not driver.find_elements("css selector", "button:not([aria-label]):empty")  # every control is named

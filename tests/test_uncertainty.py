@@ -1,7 +1,6 @@
 """The landmark error model: Monte Carlo against first-order propagation, against repeated noisy
 digitisations of phantoms, and the ellipse summary against numpy."""
 
-import dataclasses
 
 import numpy as np
 import pytest

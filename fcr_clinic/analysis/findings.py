@@ -56,9 +56,6 @@ class Finding:
     reference_low: float
     reference_high: float
 
-    def words(self) -> str:
-        return FINDING_WORDS[(self.measure, self.finding)]
-
 
 def measurement_interval(value: float, sd: float | None) -> tuple[float, float]:
     """The 95 % interval ``value ± 1.96 sd`` (the value itself when sd is None)."""

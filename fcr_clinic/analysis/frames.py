@@ -1,4 +1,4 @@
-"""The frame of the vertebra below (CONVENTIONS.md section 3), vectorised over leading dimensions.
+"""The frame of the vertebra below (the README's Conventions), vectorised over leading dimensions.
 
 Full vertebra (corners AS, PS, PI, AI): origin the mean of the four corners; x (anterior) from the
 midpoint of the posterior corners to the midpoint of the anterior corners; y (cranial)
@@ -19,7 +19,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fcr_clinic.landmarks.model import AI, AS, PI, PS
 
 
 @dataclass(frozen=True)

@@ -11,7 +11,7 @@ ones.  So:
 * the **rotation** is the relative rotation of the two registered motions (no flexion click enters it);
 * the **FCR** and the **translation** are those of the corners moved by them: in the frame that the digitised
   extension corners define, as for the corner-based numbers;
-* the sign conventions, frames and units are exactly those of CONVENTIONS.md sections 3-4.
+* the sign conventions, frames and units are exactly those of the README's Conventions.
 
 Uncertainty (Monte Carlo, the same batched measurement on perturbed copies): the extension corners carry the
 landmark error model (they place the frame and the FCR), and each vertebra's motion carries its registration
@@ -186,7 +186,7 @@ def measure_image_motion(result, settings: ImageMotionSettings = ImageMotionSett
                                spacing_b=spacing["flexion"] if calibrated else None,
                                initial_b=corners_f, settings=settings.tracking)
     # the corner error model, whether or not the corner-based uncertainty is switched on
-    corner_sd = getattr(result.settings, "corner_sd", result.settings.landmark_sd)(spacing)
+    corner_sd = result.settings.corner_sd(spacing)
     return ImageMotion(_levels(pairs, tracking, corners_e, spacing if calibrated else None, corner_sd, settings),
                        tracking, settings)
 
@@ -340,7 +340,7 @@ def track_patient(folder: str | Path, source_view: str = "extension", target_vie
 
     Parameters
     ----------
-    folder : a patient folder (CONVENTIONS.md section 2) with both radiographs
+    folder : a patient folder (the README's Input) with both radiographs
     source_view, target_view : 'extension' and 'flexion', either way round
     refine : start from the corners the target view already has (refine them) instead of searching the film;
         vertebrae without target corners are searched next to their neighbours

@@ -1,6 +1,6 @@
 """Per-level results: the motion of each upper vertebra relative to the one below, from extension
-to flexion, with a status per measure, findings against reference data, and flags (CONVENTIONS.md
-sections 3, 4 and 6).
+to flexion, with a status per measure, findings against reference data, and flags (README:
+Conventions, and "Status per measure, findings and flags").
 
 All levels of a patient, and all Monte Carlo draws of its uncertainty, are computed in one batched
 call of the kinematics (:mod:`.segments`).  :func:`measure_levels` composes: the measurement, its
@@ -31,7 +31,7 @@ __all__ = ["AnalysisSettings", "FLAG_DESCRIPTIONS", "FCR_UNRELIABLE_FLAGS", "LEV
            "LevelResult", "MIN_FCR_ROTATION_DEG", "RegionTotals", "SegmentKinematics", "UNRELIABLE_FLAGS",
            "ViewGeometry", "compute_levels", "find_levels", "measure_levels", "segment_kinematics"]
 
-#: Column order of levels.csv (CONVENTIONS.md section 4, then the reference limits and body sizes).
+#: Column order of levels.csv (the README's Outputs, then the reference limits and body sizes).
 LEVEL_COLUMNS = (
     "patient_id", "level", "upper", "lower", "region",
     "rotation_deg", "rotation_sd_deg", "translation", "translation_mm", "translation_sd",
@@ -128,10 +128,6 @@ class AnalysisSettings:
                     for view in VIEWS}
         return {view: float(self.landmark_sd_mm) for view in VIEWS} if calibrated else None
 
-    def landmark_sd(self, mm_per_pixel: Mapping[str, tuple[float, float] | None]) -> dict[str, float] | None:
-        """:meth:`corner_sd` when the Monte Carlo uncertainty is switched on, else None."""
-        return self.corner_sd(mm_per_pixel) if self.uncertainty_draws > 0 else None
-
     def to_dict(self) -> dict:
         return asdict(self)
 
@@ -210,13 +206,6 @@ class LevelResult:
         values["flags"] = ";".join(self.flags)
         return values
 
-    def finding(self, measure: str) -> Finding | None:
-        """The :class:`~fcr_clinic.analysis.findings.Finding` of ``'rotation_deg'`` or ``'translation'``."""
-        value = self.rotation_deg if measure == "rotation_deg" else self.translation
-        sd = self.rotation_sd_deg if measure == "rotation_deg" else self.translation_sd
-        reference = reference_for(self.level) if self.reference_source else None
-        return assess(measure, value, sd, reference) if self.status != "failed" else None
-
     def interval(self, measure: str) -> tuple[float, float] | None:
         """The 95 % measurement interval of a measure (None without its value or SD)."""
         value = self.rotation_deg if measure == "rotation_deg" else self.translation
@@ -284,7 +273,6 @@ def _none_if_nan(value) -> float | None:
 class _Batch:
     """The arrays of one patient's levels (length L), before they become LevelResults."""
 
-    pairs: list[tuple[str, str]]
     vertebrae: dict[str, np.ndarray]  # per view (V, 4, 2), working units, cranial to caudal
     names: list[str]
     upper_index: np.ndarray
@@ -304,13 +292,13 @@ def _quality_checks(kin: SegmentKinematics, vertebrae: dict[str, np.ndarray], lo
     motion, alpha = kin.motion, settings.quality_alpha
     scale_deviation = np.abs(motion.scale - 1)
     if uncertainty is not None:
-        scale_flag = scale_deviation > two_sided_z(alpha) * uncertainty.scale_sd
+        scale_model = scale_deviation > two_sided_z(alpha) * uncertainty.scale_sd
         paradoxical = kin.rotation_deg < -one_sided_z(alpha) * uncertainty.rotation_sd_deg
     else:
-        scale_flag = scale_deviation > FALLBACK_LIMITS["scale_deviation"]
+        scale_model = scale_deviation > FALLBACK_LIMITS["scale_deviation"]
         paradoxical = kin.rotation_deg < FALLBACK_LIMITS["paradoxical_rotation_deg"]
-    if settings.max_scale_deviation is not None:
-        scale_flag |= scale_deviation > settings.max_scale_deviation
+    scale_user = (scale_deviation > settings.max_scale_deviation if settings.max_scale_deviation is not None
+                  else np.zeros(len(lower_index), dtype=bool))
 
     lower = {v: vertebrae[v][lower_index] for v in VIEWS}
     lower_fit = planar_motion(lower["extension"], lower["flexion"])  # NaN corners left out
@@ -325,13 +313,16 @@ def _quality_checks(kin: SegmentKinematics, vertebrae: dict[str, np.ndarray], lo
         limit = np.full(len(lower_index), FALLBACK_LIMITS["residual"])
         lower_limit = limit
         lower_residual = lower_fit.residual / kin.frames["flexion"].height
-    residual_flag = motion.residual > limit
-    if settings.max_residual is not None:
-        residual_flag |= motion.residual > settings.max_residual
+    residual_model = motion.residual > limit
+    residual_user = (motion.residual > settings.max_residual if settings.max_residual is not None
+                     else np.zeros(len(lower_index), dtype=bool))
     with np.errstate(invalid="ignore"):
         lower_flag = full_lower & (lower_residual > lower_limit)
-    return {"scale_out_of_range": scale_flag, "high_residual": residual_flag, "lower_shape_mismatch": lower_flag,
-            "paradoxical_motion": paradoxical, "residual_limit": limit}
+    # The *_model / *_user parts say which test fired, so that a message quotes the limit that was crossed.
+    return {"scale_out_of_range": scale_model | scale_user, "scale_model": scale_model, "scale_user": scale_user,
+            "high_residual": residual_model | residual_user, "residual_model": residual_model,
+            "residual_user": residual_user, "lower_shape_mismatch": lower_flag, "paradoxical_motion": paradoxical,
+            "residual_limit": limit, "scale_from_draws": uncertainty is not None, "residual_from_model": sigma is not None}
 
 
 def _measure(landmarks: Landmarks, pairs: list[tuple[str, str]], mm_per_pixel, settings: AnalysisSettings) -> _Batch:
@@ -352,7 +343,7 @@ def _measure(landmarks: Landmarks, pairs: list[tuple[str, str]], mm_per_pixel, s
         perturbed = perturbed_vertebrae(vertebrae, sigma, settings.uncertainty_draws, settings.uncertainty_seed)
         uncertainty = level_uncertainty(perturbed, upper_index, lower_index)
     quality = _quality_checks(kin, vertebrae, lower_index, sigma, uncertainty, settings)
-    return _Batch(pairs, vertebrae, names, upper_index, lower_index, to_work, calibrated, kin, uncertainty,
+    return _Batch(vertebrae, names, upper_index, lower_index, to_work, calibrated, kin, uncertainty,
                   perturbed, quality)
 
 
@@ -380,7 +371,7 @@ def _quality_flags(i: int, upper: str, lower: str, rotation: float, batch: _Batc
                    all_negative: bool) -> tuple[list[str], list[str]]:
     """Flags and plain-word reasons of the measurement's quality (status and FCR status)."""
     flags, reasons = [], []
-    motion, q, unc = batch.kin.motion, batch.quality, batch.uncertainty
+    motion, q = batch.kin.motion, batch.quality
     if motion.n_points[i] < 4:
         flags.append("missing_landmarks")
         reasons.append(f"computed from {int(motion.n_points[i])} of 4 corners of {upper}")
@@ -394,14 +385,28 @@ def _quality_flags(i: int, upper: str, lower: str, rotation: float, batch: _Batc
             flags.append("views_swapped")
             reasons.append(f"rotation {rotation:.1f}° is negative, as at every level of this patient: the "
                            "flexion and extension views look swapped")
-    spread = " (beyond its digitisation noise)" if unc is not None else ""
     if q["scale_out_of_range"][i]:
         flags.append("scale_out_of_range")
-        reasons.append(f"scale {float(motion.scale[i]):.3f} differs from 1{spread}: the motion is not rigid "
-                       "(check the corners)")
+        crossed = []
+        if q["scale_model"][i]:
+            crossed.append("beyond its digitisation noise" if q["scale_from_draws"]
+                           else f"by more than the fixed limit {FALLBACK_LIMITS['scale_deviation']:g} (no error model)")
+        if q["scale_user"][i]:
+            crossed.append(f"by more than the limit {settings.max_scale_deviation:g} set for this run")
+        reasons.append(f"scale {float(motion.scale[i]):.3f} differs from 1 {' and '.join(crossed)}: the motion is not "
+                       "rigid (check the corners)")
     if q["high_residual"][i]:
         flags.append("high_residual")
-        reasons.append(f"residual {float(motion.residual[i]):.3f} h exceeds {float(q['residual_limit'][i]):.3f} h: "
+        # the frame's unit: h, or the superior endplate's length e for a superior-only lower vertebra
+        unit = "e" if batch.kin.frames["extension"].partial[i] or batch.kin.frames["flexion"].partial[i] else "h"
+        crossed = []
+        if q["residual_model"][i]:
+            crossed.append(f"{float(q['residual_limit'][i]):.3f} {unit}, what its digitisation noise explains"
+                           if q["residual_from_model"] else
+                           f"the fixed limit {FALLBACK_LIMITS['residual']:g} {unit} (no error model)")
+        if q["residual_user"][i]:
+            crossed.append(f"the limit {settings.max_residual:g} {unit} set for this run")
+        reasons.append(f"residual {float(motion.residual[i]):.3f} {unit} exceeds {' and '.join(crossed)}: "
                        f"the corners of {upper} do not move as one rigid body (check them)")
     if q["lower_shape_mismatch"][i]:
         flags.append("lower_shape_mismatch")
@@ -563,7 +568,9 @@ def measure_levels(
         d_mm = (kin.frames["extension"].depth + kin.frames["flexion"].depth) / 2
     else:
         h_mm = d_mm = np.full(len(pairs), np.nan)
-    defined = np.isfinite(rotation_deg) & (motion.n_points >= 3)
+    failed_levels = np.array([bool(_failure_reasons(i, upper, lower, batch, validation, []))
+                              for i, (upper, lower) in enumerate(pairs)])
+    defined = np.isfinite(rotation_deg) & (motion.n_points >= 3) & ~failed_levels
     all_negative = bool(np.any(defined)) and bool(np.all(rotation_deg[defined] <= -settings.min_rotation_deg))
     patient_flags = dict(patient_flags or {})
     inferred = landmarks.inferred_corners
@@ -571,7 +578,7 @@ def measure_levels(
     results = []
     for i, (upper, lower) in enumerate(pairs):
         name = level_name(upper, lower)
-        region = level_region(upper, lower)
+        region = level_region(upper)
         frame_kind = "superior_endplate" if (kin.frames["extension"].partial[i] or kin.frames["flexion"].partial[i]) \
             else "body"
         flags: list[str] = ["partial_reference"] if frame_kind == "superior_endplate" else []

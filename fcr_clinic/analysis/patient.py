@@ -74,6 +74,12 @@ class PatientResult:
         names = [level.region for level in self.levels]
         return max(dict.fromkeys(names), key=names.count) if names else ""
 
+    @property
+    def corner_sd(self) -> dict[str, float] | None:
+        """The corner error model of this patient (per view, working units), None when unknown
+        (uncalibrated films without ``landmark_sd_px``)."""
+        return self.settings.corner_sd({view: image.spacing.mm_per_pixel for view, image in self.images.items()})
+
     def rows(self) -> list[dict]:
         return [level.row(self.patient_id) for level in self.levels]
 
@@ -149,7 +155,7 @@ class PatientInput:
 
 
 def patient_id_from_folder(folder: str | Path) -> str:
-    """A patient folder's patient_id: its name (CONVENTIONS.md section 2)."""
+    """A patient folder's patient_id: its name (the README's Input)."""
     return Path(folder).resolve().name
 
 
@@ -162,7 +168,7 @@ def read_patient_metadata(folder: Path) -> dict[str, Any]:
 
 def patient_input_from_folder(folder: str | Path, extra_metadata: dict[str, Any] | None = None,
                               extra_source: str | Path | None = None) -> PatientInput:
-    """Locate a patient folder's landmark file(s), radiographs and patient.json (CONVENTIONS.md section 2).
+    """Locate a patient folder's landmark file(s), radiographs and patient.json (the README's Input).
 
     The landmarks may be in any supported format, or one file per view
     (:func:`fcr_clinic.landmarks.reader.find_landmark_files`).
@@ -283,7 +289,8 @@ def check_landmarks(patient: PatientInput | str | Path,
 
 
 def analyze_patient(patient: str | Path | PatientInput, settings: AnalysisSettings = AnalysisSettings()) -> PatientResult:
-    """Analyse one patient (a folder, or a :class:`PatientInput`), CONVENTIONS.md sections 2-4.
+    """Analyse one patient (a folder, or a :class:`PatientInput`): landmarks, calibration, levels,
+    region totals, the views check and (with ``settings.image_motion``) the image-based motion.
 
     Strict (default): any landmark problem raises InputError listing every problem.  Lenient:
     recoverable problems become warnings and flags; vertebrae that cannot be trusted fail their

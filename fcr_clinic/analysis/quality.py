@@ -21,12 +21,20 @@ measured number with its predicted distribution under "nothing is wrong" and fir
 
 The default 0.005 balances the two errors for one corner misplaced by delta on a lumbar body at 0.5 mm
 noise: the residual grows by about delta / sqrt(2) (the fit absorbs the rest), so the check sees a
-non-central chi-square; at a 0.5 % false-alarm rate it catches about 90 % of 5 mm errors and 40 % of
-3 mm errors, which is the limit of what four corners can tell (README, "Quality flags", measured).
+non-central chi-square; at a 0.5 % false-alarm rate it catches about 96 % of 5 mm errors and 40 % of
+3 mm errors, which is the limit of what four corners can tell (README, "Quality flags: judged against
+the measurement's own noise", measured over 2000 levels).
 
-A user threshold (``--max-scale-deviation``, ``--max-residual``) adds to these when set.  Without an
-error model (uncalibrated films without ``--landmark-sd-px``, or ``--uncertainty-draws 0``) the checks
-fall back to the fixed limits :data:`FALLBACK_LIMITS`.
+A user threshold (``--max-scale-deviation``, ``--max-residual``) adds to these when set, and the
+level's message names the limit that was crossed.  What each check needs:
+
+* the residual and lower-shape checks need only the corner SD (the error model), so they use the
+  chi-square limits whenever it is known, even with ``--uncertainty-draws 0``;
+* the scale and paradoxical-motion checks need the Monte Carlo SDs.
+
+Without the corner SD (uncalibrated films without ``--landmark-sd-px``) or without the draws
+(``--uncertainty-draws 0``), a check that lacks its input falls back to the fixed limit of
+:data:`FALLBACK_LIMITS`.
 """
 
 from __future__ import annotations

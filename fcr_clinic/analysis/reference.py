@@ -29,9 +29,6 @@ SHARE_MODEL_NOTE = ("The paper's second model (each level's share of the total l
                     "share) is not offered: its reference numbers could not be verified from the published text. "
                     "Each level's share of the measured total is reported for information.")
 
-REGIONS = ("cervical", "thoracic", "lumbar")
-
-
 def region_of(vertebra: str) -> str:
     """'cervical' (C1-C7), 'thoracic' (T1-T12) or 'lumbar' (L1-L6, S1) for a vertebra name."""
     if vertebra not in VERTEBRA_INDEX:
@@ -39,7 +36,7 @@ def region_of(vertebra: str) -> str:
     return {"C": "cervical", "T": "thoracic"}.get(vertebra[0], "lumbar")
 
 
-def level_region(upper: str, lower: str) -> str:
+def level_region(upper: str) -> str:
     """The region of a motion segment: that of its upper vertebra (C7-T1 is cervical, L5-S1 lumbar)."""
     return region_of(upper)
 
@@ -72,11 +69,6 @@ class ReferenceInterval:
         mean, sd = ((self.rotation_mean_deg, self.rotation_sd_deg) if measure == "rotation_deg"
                     else (self.translation_mean, self.translation_sd))
         return (value - mean) / sd
-
-    def position(self, measure: str, value: float) -> str:
-        """'below', 'within' or 'above' the interval of a measure (the interval's ends are within)."""
-        low, high, _ = self.limits(measure)
-        return "below" if value < low else "above" if value > high else "within"
 
 
 @lru_cache(maxsize=1)

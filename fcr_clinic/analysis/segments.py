@@ -4,7 +4,7 @@ From the corners of the upper and lower vertebra of each segment in both views (
 dimensions, e.g. levels, or draws x levels): the frame of the vertebra below in each view
 (:mod:`.frames`), the upper vertebra's corners in it divided by that view's ``h``, the planar
 least-squares motion of those corners from extension to flexion, the translation, and the
-segmental angle of each film (CONVENTIONS.md sections 3-4).
+segmental angle of each film (the README's Conventions).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ class SegmentKinematics:
         minus extension
     angle_deg : per view (B) degrees, the segmental angle between the upper vertebra's inferior
         endplate and the lower vertebra's superior endplate, positive when the disc opens anteriorly
-    frames : per view, the frame of the vertebra below (image units)
+    frames : per view, the frame of the vertebra below (working units (mm when calibrated, else px))
     upper_norm, lower_norm : per view (B, 4, 2) corners in the lower frame, units of that view's h
     """
 
@@ -75,7 +75,7 @@ def segment_kinematics(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray
 
     Parameters
     ----------
-    upper, lower : per view, corners ``(B, 4, 2)`` in image units (AS, PS, PI, AI; NaN where missing;
+    upper, lower : per view, corners ``(B, 4, 2)`` in working units (mm when calibrated, else px) (AS, PS, PI, AI; NaN where missing;
         a lower vertebra with NaN inferior corners is a superior-only reference)
     film_angles : compute the segmental angle of each film (``angle_deg``; empty dict when False)
     lower_in_frame : express the lower vertebra's corners in its frame (``lower_norm``; empty when False)
@@ -109,7 +109,7 @@ def lordosis_deg(cranial: np.ndarray, caudal: np.ndarray, endplate: str, above_c
 
     Parameters
     ----------
-    cranial, caudal : corners ``(B, 4, 2)`` of the two vertebrae, image units (the caudal one may be
+    cranial, caudal : corners ``(B, 4, 2)`` of the two vertebrae, working units (mm when calibrated, else px) (the caudal one may be
         superior-only)
     endplate : ``'superior'`` (PS to AS of both, e.g. L1 to S1) or ``'inferior'`` (PI to AI, e.g. C2 to C7)
     above_caudal : ``(B, 2)`` a point cranial of the caudal vertebra (orients a superior-only frame)

@@ -3,10 +3,10 @@
 Model: every digitised corner coordinate has an independent Gaussian error of SD ``sigma``, the
 same in every direction (``landmark_sd_mm``, or ``landmark_sd_px`` converted).  Each vertebra's
 corners are perturbed once per draw, so two levels that share a vertebra share its error (as they
-do in reality), and the whole measurement of every level (frames of the vertebrae below,
-normalisation, motion, translation, film angles) is recomputed for ``draws`` perturbed copies in
-one batched call.  Spreads of rotation, translation and scale, the FCR ellipse, and the draws of
-rotation and film angles (for region totals) are taken over the draws.
+do in reality), and the measurement of every level (frames of the vertebrae below,
+normalisation, motion, translation; the film angles are not needed and are skipped) is recomputed
+for ``draws`` perturbed copies in one batched call.  Spreads of rotation, translation and scale,
+the FCR ellipse, and the rotation of every draw (for region totals) are taken over the draws.
 
 The noise of each vertebra is drawn in its own frame (x anterior, y cranial), from a seeded
 generator: since the error model is isotropic this is the same model, and it makes the numbers

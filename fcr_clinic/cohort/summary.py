@@ -1,6 +1,6 @@
 """Cohort statistics: per-measure summaries, group comparisons, the FCR location, and Table 1.
 
-Each measure is summarised over its **own** status (CONVENTIONS.md section 4): rotation, translation,
+Each measure is summarised over its **own** status (the README's Outputs): rotation, translation,
 scale, residual and the film angles over the rows whose ``status`` is ``ok`` (``rows = ok``) and, for
 sensitivity, over every computed row (``status != failed``, ``rows = all``); the FCR over the rows whose
 ``fcr_status`` is ``ok`` only, and **per reference frame** (``body`` or ``superior_endplate``: FCRs of

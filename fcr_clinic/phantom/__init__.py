@@ -4,7 +4,7 @@ From an integer seed, deterministically: a lumbar (L1-S1) or cervical (C2-T1) sp
 corners per vertebra (mm), moved from extension to flexion by a known rotation about a known centre
 of rotation per level, imaged on two films (different global position, slightly different
 magnification, patient facing left or right, 0.1-0.2 mm pixels by default), rendered as 16-bit lateral
-radiographs and written as patient folders (CONVENTIONS.md section 2) with ``truth.json``.
+radiographs and written as patient folders (the README's Input) with ``truth.json``.
 
 Typical use::
 
@@ -21,7 +21,7 @@ films; ``'mixed'``), an :class:`Exposure` per film (contrast, gain, look-up tabl
 and :class:`Cover` objects over vertebrae.  The defaults give exactly the films of earlier versions.
 
 The truth is exact by construction: each level's motion is designed in the frame of its lower vertebra
-(CONVENTIONS.md section 3, built from the corners that are digitised) and composed from the lowest
+(the README's Conventions, built from the corners that are digitised) and composed from the lowest
 vertebra upwards.
 """
 

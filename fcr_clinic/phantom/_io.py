@@ -1,4 +1,4 @@
-"""Writers: one phantom patient folder (CONVENTIONS.md section 2) and a cohort of them."""
+"""Writers: one phantom patient folder (the README's Input) and a cohort of them."""
 
 from __future__ import annotations
 
@@ -132,7 +132,7 @@ def truth_dict(patient: PhantomPatient, *, noise_mm: float, image_format: str) -
     return {
         "generator": f"fcr_clinic.phantom {__version__}",
         "conventions": (
-            "CONVENTIONS.md sections 3-4. Motion from extension to flexion; rotation_deg positive in flexion "
+            "fcr_clinic README, Conventions. Motion from extension to flexion; rotation_deg positive in flexion "
             "(minus the counter-clockwise angle in the lower vertebra's (x anterior, y cranial) frame); fcr_x, fcr_y "
             "in that frame in units of its height h; translation = x of the upper inferior endplate midpoint in that "
             "frame / d, flexion minus extension. Corners in pixels: x right, y down, centre of the top-left pixel at "

@@ -180,16 +180,18 @@ def plot_cohort_measure(rows: list[dict], groups: dict[str, str], summary_rows: 
                 if c["measure"] == measure and c.get("rows") == "ok" and c.get("welch_p_holm") is not None}
     band, slot = 0.84, 0.84 / k
     right = left = blended_transform_factory(ax.transAxes, ax.transData)
-    any_unreliable, any_reference = False, False
+    any_unreliable = False
+    limits_of = {level: reference[level].limits(measure) if level in reference else None for level in levels} \
+        if measure in ("rotation_deg", "translation") else {}
+    # "no reference" is written only beside levels that have one (a cervical cohort gets no such clutter)
+    any_reference = any(limits is not None for limits in limits_of.values())
     for i, level in enumerate(levels):
-        ref = reference.get(level) if measure in ("rotation_deg", "translation") else None
-        limits = ref.limits(measure) if ref is not None else None
+        limits = limits_of.get(level)
         if limits is not None:
             low, high, mean = limits
             ax.add_patch(Rectangle((low, i - band / 2), high - low, band, facecolor=REFERENCE_BAND, lw=0, zorder=0))
             ax.plot([mean, mean], [i - band / 2, i + band / 2], color=BLUE, lw=1.2, zorder=1)
-            any_reference = True
-        elif measure in ("rotation_deg", "translation"):
+        elif any_reference:
             ax.text(0.005, i - band / 2, "no reference", transform=left, ha="left", va="top",
                     fontsize=FONT_SIZE - 2, color=GREY, style="italic")
         if i:

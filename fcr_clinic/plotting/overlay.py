@@ -27,7 +27,7 @@ from fcr_clinic.landmarks.model import AI, AS, PI, PS
 
 from .style import (BLACK, BLUE, ELLIPSE_LABEL, ELLIPSE_SD, FCR_COLOUR, FONT_SIZE, GREY, NEUTRAL_BACKGROUND,
                      SKY_BLUE, TITLE_SIZE, drawable_region, fcr_drawn, status_marker, uncertainty_ellipse)
-from .text import fmt
+from .text import fmt, frame_unit
 
 #: Display pixels along the longest side of the shown radiograph (display only, never measured).
 DISPLAY_MAX_SIDE = 1600
@@ -159,7 +159,7 @@ def _draw_fcrs(ax: Axes, levels: list[LevelResult], view: str, h_px: float, on_r
             drawn["ellipse"] = True
         elif level.fcr_sd_major is not None and not drawable_region(level.fcr_sd_major):
             style = status_marker("unreliable")
-            drawn["too_large"].append(f"{level.level} ±{fmt(ELLIPSE_SD * level.fcr_sd_major, 1)} h")
+            drawn["too_large"].append(f"{level.level} ±{fmt(ELLIPSE_SD * level.fcr_sd_major, 1)}{frame_unit(level)}")
         drawn["statuses"].add(style.label)
         ax.plot(*geometry.fcr_px, ls="none", marker=style.marker, ms=style.size, mfc=style.facecolor,
                 mec=style.edgecolor, mew=1.6 if style.label != "ok" else 0.8)

@@ -11,7 +11,7 @@ from fcr_clinic.analysis.levels import LevelResult
 from fcr_clinic.analysis.patient import PatientResult
 from fcr_clinic.analysis.reference import ReferenceInterval, reference_intervals
 
-from .style import (BLACK, BLUE, FONT_SIZE, GREY, REFERENCE_BAND, TITLE_SIZE, VERMILLION, new_figure, status_marker,
+from .style import (BLACK, BLUE, FONT_SIZE, GREY, REFERENCE_BAND, TITLE_SIZE, VERMILLION, status_marker,
                      tidy_axes)
 
 _BAND_HALF_HEIGHT = 0.32

@@ -5,8 +5,7 @@ from __future__ import annotations
 from fcr_clinic.analysis.findings import Z95
 from fcr_clinic.analysis.levels import FLAG_DESCRIPTIONS, LevelResult
 
-#: Semi-axes of the 95 % region of a 2-D Gaussian, in SDs: sqrt of the chi-square(2) 95 % quantile.
-ELLIPSE_95 = 2.447746830680816
+from .style import ELLIPSE_SD
 
 #: Words shown for each status.
 STATUS_WORDS = {"ok": "ok", "unreliable": "unreliable", "failed": "failed"}
@@ -58,17 +57,8 @@ def fcr_region_text(level: LevelResult) -> str:
     """'±0.57 × 0.33 h (95%)' (semi-axes of the FCR's 95 % ellipse), '' without an uncertainty."""
     if level.fcr_sd_major is None or level.fcr_sd_minor is None:
         return ""
-    return (f"±{fmt(ELLIPSE_95 * level.fcr_sd_major, 2)} × "
-            f"{fmt(ELLIPSE_95 * level.fcr_sd_minor, 2)}{frame_unit(level)} (95%)")
-
-
-def status_sentence(level: LevelResult) -> str:
-    """One plain sentence: the level, its status and why (the analysis' own message, else its flags)."""
-    if level.status == "ok":
-        return f"{level.level}: ok, rotation {fmt(level.rotation_deg, 1, '°')}."
-    verdict = "unreliable (numbers given, not to be trusted)" if level.status == "unreliable" else "failed (no numbers)"
-    reason = level.message or "; ".join(flag_words(f) for f in level.flags)
-    return f"{level.level}: {verdict}: {reason}." if reason else f"{level.level}: {verdict}."
+    return (f"±{fmt(ELLIPSE_SD * level.fcr_sd_major, 2)} × "
+            f"{fmt(ELLIPSE_SD * level.fcr_sd_minor, 2)}{frame_unit(level)} (95%)")
 
 
 def with_mm(dimensionless: str, mm: float | None) -> str:

@@ -424,19 +424,25 @@ def _comparison_section(summary) -> Section:
     return Section("Group comparison", tuple(blocks))
 
 
-def _figures_section(images: dict[str, Image]) -> Section:
+def _figures_section(images: dict[str, Image], has_reference: bool) -> Section:
     blocks: list[Block] = []
     for name in FIGURES[1:]:
         if name in images:
             blocks.append(ImageRow((images[name],)))
-    if "cohort_translation.png" in images:
-        blocks.insert(2, Paragraph(REFERENCE_TRANSLATION_NOTE, "note"))
     if not blocks:
         why = "every level failed" if "cohort_status.png" in images else "no level was analysed"
         return Section("Plots", (Paragraph(f"No plots of the measures: {why}."),))
-    blocks.append(Paragraph(f"Reference intervals: {REFERENCE_CITATION}. Below the interval is what that paper "
-                            "calls segmental rigidity, above it segmental instability.", "small"))
+    if has_reference:
+        if "cohort_translation.png" in images:
+            blocks.insert(2, Paragraph(REFERENCE_TRANSLATION_NOTE, "note"))
+        blocks.append(Paragraph(f"Reference intervals: {REFERENCE_CITATION}. Below the interval is what that paper "
+                                "calls segmental rigidity, above it segmental instability.", "small"))
     return Section("Plots", tuple(blocks))
+
+
+def _has_reference(rows: list[dict]) -> bool:
+    """Whether any level of the cohort was judged against a reference (no lumbar text otherwise)."""
+    return any(row.get("reference_source") for row in rows)
 
 
 def _errors_section(result, max_rows: int | None) -> Section:
@@ -474,10 +480,15 @@ def _warnings_section(result, max_rows: int | None) -> Section | None:
     return Section("Warnings", tuple(blocks))
 
 
-def _method_section_cohort(settings: AnalysisSettings | None, regions: tuple[str, ...] | None) -> Section:
+def _method_section_cohort(settings: AnalysisSettings | None, regions: tuple[str, ...] | None,
+                           rows: list[dict]) -> Section:
     # The patient report's method text only reads ``settings`` from its result.
     stated = settings if settings is not None else AnalysisSettings()
-    patient = method_section(stated, regions)
+    uncertainty = any(row.get("rotation_sd_deg") is not None for row in rows)
+    corner_sd_known = uncertainty or stated.landmark_sd_px is not None or any(row.get("h_mm") for row in rows)
+    patient = method_section(stated, regions, has_reference=_has_reference(rows),
+                             uncertainty=uncertainty if rows else None,
+                             corner_sd_known=corner_sd_known if rows else None)
     cohort = (
         "Cohort: every patient is analysed on its own as above; the tables and plots pool their levels. A patient "
         "that cannot be processed is listed under 'Patients with errors' and in errors.csv.",
@@ -523,21 +534,27 @@ def cohort_figures(result, summary, settings: AnalysisSettings | None = None) ->
     p_note = (" With two groups, each level's Welch p after Holm's correction is written at its right (black "
               "when < 0.05).") if len(_group_names(summary)) == 2 else ""
     stated = settings if settings is not None else AnalysisSettings()
+    reference = _has_reference(rows)
+    band = "; blue band and line: reference interval (mean ± 2 SD) and mean" if reference else ""
+    uncertainty = any(row.get("rotation_sd_deg") is not None for row in rows)
+    judged = ("The quality flags are judged against each level's own digitisation noise, so no single threshold line "
+              "applies" if uncertainty else
+              "Without the Monte Carlo spread the scale check uses a fixed limit (see the method)")
     return [
         status,
         Image("cohort_rotation.png", png_bytes(plot_cohort_measure(rows, groups, table, "rotation_deg",
                                                                    comparisons=summary.comparisons)),
               f"Rotation from extension to flexion per level {split}{ungrouped}: one point per patient (filled: ok, "
               "hollow: unreliable; failed levels counted at the right); box from the first to the third quartile "
-              "with a line at the median of the ok levels; blue band and line: reference interval (mean ± 2 SD) "
-              f"and mean.{p_note}",
-              "rotation per level and group with reference intervals"),
+              f"with a line at the median of the ok levels{band}.{p_note}",
+              "rotation per level and group" + (" with reference intervals" if reference else "")),
         Image("cohort_translation.png", png_bytes(plot_cohort_measure(rows, groups, table, "translation",
                                                                       comparisons=summary.comparisons)),
               f"Translation (units of the lower vertebra's depth d, flexion minus extension) per level {split}"
-              f"{ungrouped}, drawn as the rotation plot. The reference band is indicative: the reference protocol "
-              "may differ from fcr_clinic's definition.",
-              "translation per level and group with reference intervals"),
+              f"{ungrouped}, drawn as the rotation plot."
+              + (" The reference band is indicative: the reference protocol may differ from fcr_clinic's definition."
+                 if reference else ""),
+              "translation per level and group" + (" with reference intervals" if reference else "")),
         Image("cohort_fcr.png", png_bytes(plot_cohort_fcr(rows, groups, summary.fcr_locations)),
               f"Finite centre of rotation of every level whose FCR is ok {split}, per level and reference frame, in "
               "the frame of the lower vertebra: x anterior (right), y cranial (up); body frame in units of its "
@@ -549,8 +566,7 @@ def cohort_figures(result, summary, settings: AnalysisSettings | None = None) ->
         Image("cohort_quality.png", png_bytes(plot_cohort_quality(rows, table, stated.max_scale_deviation,
                                                                   stated.max_residual)),
               "Quality of the fit at each level, over every computed level: scale (1 for a rigid motion) and residual "
-              "(units of h); filled: ok, hollow: unreliable; box: quartiles and median. The quality flags are judged "
-              "against each level's own digitisation noise, so no single threshold line applies"
+              "(units of h); filled: ok, hollow: unreliable; box: quartiles and median. " + judged
               + (" (dashed: the limits set for this run)." if stated.max_scale_deviation or stated.max_residual
                  else "."),
               "scale and residual per level"),
@@ -585,10 +601,10 @@ def build_cohort_report_model(result, summary, settings: AnalysisSettings | None
         _status_section(result, summary, by_name),
         _summary_section(summary),
         _comparison_section(summary),
-        _figures_section(by_name),
+        _figures_section(by_name, _has_reference(result.rows)),
         _errors_section(result, max_error_rows),
         _warnings_section(result, max_error_rows),
-        _method_section_cohort(settings, regions),
+        _method_section_cohort(settings, regions, result.rows),
         _software_section_cohort(settings),
     ]
     return ReportModel(title=TITLE, patient_id="cohort",

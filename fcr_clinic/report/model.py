@@ -16,20 +16,12 @@ import matplotlib
 
 from fcr_clinic.analysis.levels import AnalysisSettings
 from fcr_clinic.analysis.patient import software_versions
+from fcr_clinic.analysis.quality import FALLBACK_LIMITS
 from fcr_clinic.analysis.reference import REFERENCE_CITATION, REFERENCE_TRANSLATION_NOTE
 from fcr_clinic.plotting.text import STATUS_MEANINGS, STATUS_WORDS
 
 DISCLAIMER = ("Research tool, not a diagnostic device. The numbers depend on the digitised landmarks; "
               "check the overlays before using them, and do not base a diagnosis or treatment on this report alone.")
-
-#: DICOM identifiers shown with ``show_identifiers`` (attribute keyword, label), in this order.
-IDENTIFIER_FIELDS = (
-    ("PatientName", "Patient name"), ("PatientID", "DICOM patient ID"), ("PatientBirthDate", "Birth date"),
-    ("PatientSex", "Sex"), ("StudyDate", "Study date"), ("AcquisitionDate", "Acquisition date"),
-    ("StudyTime", "Study time"), ("StudyDescription", "Study"), ("AccessionNumber", "Accession number"),
-    ("InstitutionName", "Institution"),
-)
-
 
 @dataclass(frozen=True)
 class Paragraph:
@@ -133,13 +125,54 @@ def report_date() -> str:
     return datetime.now(tz=timezone.utc).date().isoformat()
 
 
-def method_section(settings: AnalysisSettings, regions: tuple[str, ...] | None = None) -> Section:
+def method_section(settings: AnalysisSettings, regions: tuple[str, ...] | None = None, *,
+                   has_reference: bool | None = None, uncertainty: bool | None = None,
+                   corner_sd_known: bool | None = None) -> Section:
     """The method and conventions, stating the settings used.
 
-    ``regions``: the regions of the levels reported; the lumbar reference is described only when
-    'lumbar' is among them (None: as for a lumbar report).
+    Parameters
+    ----------
+    settings : the analysis settings
+    regions : the regions of the levels reported (None: as for a lumbar report)
+    has_reference : whether any level was judged against a reference (default: 'lumbar' in regions);
+        the reference and its findings are described only then
+    uncertainty : whether the Monte Carlo uncertainty was computed (default: ``uncertainty_draws > 0``)
+    corner_sd_known : whether the corner error model was known (default: as ``uncertainty``)
     """
+    if has_reference is None:
+        has_reference = regions is None or "lumbar" in regions
+    if uncertainty is None:
+        uncertainty = settings.uncertainty_draws > 0
+    if corner_sd_known is None:
+        corner_sd_known = uncertainty
     sd = f"{settings.landmark_sd_px:g} px" if settings.landmark_sd_px is not None else f"{settings.landmark_sd_mm:g} mm"
+    limits = FALLBACK_LIMITS
+    fixed = (f"|scale − 1| > {limits['scale_deviation']:g}, residual > {limits['residual']:g} h, rotation < "
+             f"{limits['paradoxical_rotation_deg']:g}°")
+    if uncertainty:
+        uncertainty_text = (
+            f"Uncertainty: each corner coordinate is given an independent Gaussian error (SD {sd}), and the whole "
+            f"measurement is repeated for {settings.uncertainty_draws} Monte Carlo draws. Intervals are 95% "
+            "(value ± 1.96 SD); FCR regions are 95% ellipses (2.45 × the 1-SD semi-axes of a trimmed covariance, "
+            "robust to the long tails of small rotations). It covers digitisation error only, not positioning or "
+            "projection effects.")
+        quality_text = (f"Quality checks (scale, residual, lower vertebra's shape, paradoxical rotation) are judged "
+                        f"against the digitisation noise of each level: each fires on noise alone with probability "
+                        f"{settings.quality_alpha:g}.")
+    else:
+        why = ("--uncertainty-draws 0" if corner_sd_known else
+               "the films have no pixel spacing and no --landmark-sd-px was given")
+        uncertainty_text = f"Uncertainty: not computed ({why}); findings compare the values themselves."
+        quality_text = ((f"Quality checks: residual and lower vertebra's shape are judged against the digitisation "
+                         f"noise (corner SD {sd}; each fires on noise alone with probability "
+                         f"{settings.quality_alpha:g}); scale and paradoxical rotation, which need the Monte Carlo "
+                         f"spread, use fixed limits (|scale − 1| > {limits['scale_deviation']:g}, rotation < "
+                         f"{limits['paradoxical_rotation_deg']:g}°).") if corner_sd_known else
+                        f"Quality checks use fixed limits, the digitisation noise being unknown: {fixed}.")
+    if settings.max_scale_deviation is not None or settings.max_residual is not None:
+        user = [f"|scale − 1| > {settings.max_scale_deviation:g}" if settings.max_scale_deviation is not None else "",
+                f"residual > {settings.max_residual:g} h" if settings.max_residual is not None else ""]
+        quality_text += f" Limits set for this run, in addition: {', '.join(u for u in user if u)}."
     items = [
         "Motion: from the extension radiograph to the flexion radiograph, for each motion segment (upper vertebra "
         "relative to the one below), from the four corners of each vertebral body (Frobin et al.).",
@@ -147,7 +180,8 @@ def method_section(settings: AnalysisSettings, regions: tuple[str, ...] | None =
         "midpoint of its posterior corners to that of its anterior corners), y cranial. Lengths in units of its "
         "height h (mean of anterior and posterior heights); translation in units of its depth d (mean endplate "
         "length). A lower vertebra with only its superior corners uses its endplate instead (origin at its "
-        "midpoint, unit its length; reference frame 'superior endplate'): such FCRs are never pooled with the others.",
+        "midpoint, unit its length e; reference frame 'superior endplate'): such FCRs are never pooled with the "
+        "others.",
         "Fit: planar complex least squares (McCane, Abbott & King) of the upper vertebra's corners from extension "
         "to flexion; scale is 1 and the residual 0 for a perfectly rigid motion.",
         "Rotation: degrees, positive in flexion (the upper vertebra's anterior edge moves caudally relative to the "
@@ -162,18 +196,14 @@ def method_section(settings: AnalysisSettings, regions: tuple[str, ...] | None =
         "superior endplate, positive when the disc opens anteriorly (lordotic).",
         "Millimetres: h or d in mm from each view's pixel spacing, averaged over the two views; with a known "
         "spacing the geometry is measured in mm, so non-square pixels are handled.",
-        f"Uncertainty: each corner coordinate is given an independent Gaussian error (SD {sd}), and the whole "
-        f"measurement is repeated for {settings.uncertainty_draws} Monte Carlo draws. Intervals are 95% "
-        "(value ± 1.96 SD); FCR regions are 95% ellipses (2.45 × the 1-SD semi-axes of a trimmed covariance, robust "
-        "to the long tails of small rotations). It covers digitisation error only, not positioning or projection "
-        "effects.",
-        f"Quality checks (scale, residual, lower vertebra's shape, paradoxical rotation) are judged against the "
-        f"digitisation noise of each level: each fires on noise alone with probability {settings.quality_alpha:g}.",
+        uncertainty_text,
+        quality_text,
         "Status (of rotation and translation; the FCR has its own): "
         + "; ".join(f"{STATUS_WORDS[s]}: {STATUS_MEANINGS[s]}" for s in STATUS_WORDS) + ".",
     ]
-    if regions is None or "lumbar" in regions:
-        items.append("Findings: the 95% interval of rotation or translation against the reference interval: reduced "
+    if has_reference:
+        interval = "95% interval" if uncertainty else "value"
+        items.append(f"Findings: the {interval} of rotation or translation against the reference interval: reduced "
                      "(entirely below), increased (entirely above), normal (entirely within), borderline (straddles "
                      "a limit).")
         items.append(f"Reference intervals (lumbar): {REFERENCE_CITATION}. {REFERENCE_TRANSLATION_NOTE}")

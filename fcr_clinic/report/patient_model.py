@@ -35,8 +35,6 @@ IDENTIFIER_FIELDS = (
     ("InstitutionName", "Institution"),
 )
 
-MEASURE_NAMES = {"rotation_deg": "rotation", "translation": "translation"}
-
 
 # ----------------------------------------------------------------------------- small formatters
 def _dicom_date(text: str) -> str:
@@ -260,8 +258,10 @@ def _values_table(result: PatientResult) -> Table:
 def _uncertainty_words(result: PatientResult) -> str:
     settings = result.settings
     if not any(lv.rotation_sd_deg is not None for lv in result.levels):
-        return ("No uncertainty was computed (no pixel spacing and no --landmark-sd-px, or --uncertainty-draws 0): "
-                "findings compare the values themselves.")
+        why = ("--uncertainty-draws 0" if settings.uncertainty_draws == 0 and result.corner_sd is not None
+               else "no pixel spacing and no --landmark-sd-px" if result.corner_sd is None
+               else "no level could be measured")
+        return f"No uncertainty was computed ({why}): findings compare the values themselves."
     sd = f"{settings.landmark_sd_px:g} px" if settings.landmark_sd_px is not None else f"{settings.landmark_sd_mm:g} mm"
     return (f"95% intervals and FCR regions from a digitisation error of {sd} (SD) per corner coordinate, "
             f"{settings.uncertainty_draws} Monte Carlo draws.")
@@ -282,7 +282,7 @@ def _image_motion_section(result: PatientResult) -> Section | None:
         translation = fmt(m.translation, 3, " d")
         if m.translation_sd is not None and m.translation is not None:
             translation += f"\n({interval_text((m.translation - Z95 * m.translation_sd, m.translation + Z95 * m.translation_sd), 3)})"
-        fcr = "–" if m.fcr_x is None else f"{fmt(m.fcr_x, 2)}, {fmt(m.fcr_y, 2)} h"
+        fcr = "–" if m.fcr_x is None else f"{fmt(m.fcr_x, 2)}, {fmt(m.fcr_y, 2)}{frame_unit(lv) if lv else ' h'}"
         rows.append((m.level, _value_cell(lv, "rotation_deg") if lv else "–", rotation, translation, fcr,
                      STATUS_WORDS.get(m.status, m.status),
                      "; ".join(f.replace("_", " ") for f in m.flags) or (m.message or "–")))
@@ -296,12 +296,31 @@ def _image_motion_section(result: PatientResult) -> Section | None:
         "is that of the two registered motions, so no flexion click enters it; FCR and translation are those of "
         "the extension corners moved by them, in the same frame and units as the corner-based numbers. Its "
         "uncertainty combines the registration's covariance with the landmark error model of the extension "
-        "corners. Findings above are from the corners; check the overlays where the two disagree.", "small")))
+        "corners" + (" (here the films have no pixel spacing and no --landmark-sd-px was given, so the intervals "
+                     "cover the registration only)" if _image_motion_without_corner_sd(result) else "")
+        + ". Findings above are from the corners; check the overlays where the two disagree.", "small")))
+
+
+def _image_motion_without_corner_sd(result: PatientResult) -> bool:
+    """True when the corner error model is unknown (uncalibrated films, no --landmark-sd-px)."""
+    return result.corner_sd is None
+
+
+def _quality_basis_words(result: PatientResult) -> str:
+    """What the quality checks were judged against, as this patient was analysed."""
+    if result.corner_sd is None:
+        return ("the digitisation noise is unknown (no pixel spacing, no --landmark-sd-px), so the checks use fixed "
+                "limits (see the method).")
+    if result.settings.uncertainty_draws == 0:
+        return ("the residual and shape checks are judged against each level's own digitisation noise; scale and "
+                "paradoxical rotation, without Monte Carlo draws (--uncertainty-draws 0), against fixed limits.")
+    return ("the checks on them are judged against each level's own digitisation noise, so they fire on real "
+            "problems (a misplaced corner, a change of projection) rather than on noise.")
 
 
 def _quality_section(result: PatientResult) -> Section:
     rows = tuple((lv.level, STATUS_WORDS.get(lv.status, lv.status), STATUS_WORDS.get(lv.fcr_status, lv.fcr_status),
-                  fmt(lv.scale, 3), fmt(lv.residual, 3, " h"),
+                  fmt(lv.scale, 3), fmt(lv.residual, 3, frame_unit(lv)),
                   "\n".join(f"• {flag_words(f)}" for f in lv.flags) if lv.flags else "none",
                   lv.message or "–") for lv in result.levels)
     table = Table(("Level", "Rotation & translation", "FCR", "Scale", "Residual", "Flags", "Message"), rows,
@@ -309,9 +328,7 @@ def _quality_section(result: PatientResult) -> Section:
                   numeric=(False, False, False, True, True, False, False))
     blocks: list[Block] = [table, Paragraph(
         "Rotation and translation have one status, the FCR its own: a rotation below the minimum makes only the FCR "
-        "unreliable. Scale 1 and residual 0 for a rigid motion; the checks on them are judged against each level's "
-        "own digitisation noise, so they fire on real problems (a misplaced corner, a change of projection) rather "
-        "than on noise.", "small")]
+        "unreliable. Scale 1 and residual 0 for a rigid motion; " + _quality_basis_words(result), "small")]
     if result.views_check is not None and result.views_check.message:
         blocks.append(Paragraph(result.views_check.message, "warning" if result.views_check.mismatch else "small"))
     return Section("Measurement quality", tuple(blocks))
@@ -444,7 +461,9 @@ def build_report_model(result: PatientResult, show_identifiers: bool = False) ->
         _level_figures_section(result),
         _calibration_section(result),
         _warnings_section(result),
-        method_section(result.settings, regions),
+        method_section(result.settings, regions, has_reference=any(lv.reference_source for lv in result.levels),
+                       uncertainty=result.settings.uncertainty_draws > 0 and result.corner_sd is not None,
+                       corner_sd_known=result.corner_sd is not None),
         software_section(result.settings),
     ]
     region = result.region

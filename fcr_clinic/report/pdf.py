@@ -30,7 +30,7 @@ from reportlab.platypus import (Image as RLImage, KeepTogether, ListFlowable, Li
 from fcr_clinic import __version__
 from fcr_clinic.files import write_bytes
 
-from .model import BulletList, Image, ImageRow, Paragraph, ReportModel, Section, Table
+from .model import BulletList, ImageRow, Paragraph, ReportModel, Section, Table
 
 MARGIN = 0.6 * inch
 INK = colors.HexColor("#1A1A1A")
