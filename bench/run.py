@@ -402,8 +402,13 @@ def run_worker(name: str, params: dict, timeout: float = 7200) -> dict:
 
 
 def worker_main(name: str, params: str) -> int:
+    arguments = json.loads(params)
+    if not arguments.get("default_allocator"):
+        from fcr_clinic.runs.allocator import keep_freed_memory
+
+        keep_freed_memory()  # as every process of the command line does (fcr_clinic.runs.allocator)
     try:
-        answer = WORKERS[name](json.loads(params))
+        answer = WORKERS[name](arguments)
     except Exception as exc:  # noqa: BLE001 - reported to the parent as "not measured"
         traceback.print_exc()
         frames = [f for f in traceback.extract_tb(exc.__traceback__) if "fcr_clinic" in f.filename] \
@@ -417,13 +422,16 @@ def worker_main(name: str, params: str) -> int:
 
 def item2_uncertainty(report: Report, sizes: Sizes, tmp: Path) -> None:
     item, name = "2 uncertainty", f"one patient: with uncertainty ({sizes.draws} draws) / without"
-    try:
-        r = run_worker("uncertainty", {"tmp": str(tmp), "draws": sizes.draws, "repeat": sizes.repeat})
-        report.add(ratio_figure(item, name, r["without_s"], r["with_s"], 2,
-                                f"{seconds(r['with_s'])} vs {seconds(r['without_s'])}, {r['levels']} levels",
-                                inverse=True))
-    except Exception as exc:  # noqa: BLE001
-        report.not_measured(item, name, str(exc))
+    for default_allocator in (False, True):
+        label = name + (" (glibc's default malloc settings, for comparison)" if default_allocator else "")
+        try:
+            r = run_worker("uncertainty", {"tmp": str(tmp), "draws": sizes.draws, "repeat": sizes.repeat,
+                                           "default_allocator": default_allocator})
+            report.add(ratio_figure(item, label, r["without_s"], r["with_s"], None if default_allocator else 2,
+                                    f"{seconds(r['with_s'])} vs {seconds(r['without_s'])}, {r['levels']} levels",
+                                    inverse=True))
+        except Exception as exc:  # noqa: BLE001
+            report.not_measured(item, label, str(exc))
 
 
 def item3_cohort(report: Report, sizes: Sizes, tmp: Path, cohorts: dict) -> dict:

@@ -181,3 +181,46 @@ def test_cli_uncertainty_options(tmp_path, capsys):
     row = dict(zip(header.split(","), first.split(",")))
     assert float(row["rotation_sd_deg"]) > 0 and float(row["fcr_sd_major"]) > 0
     assert main(["analyze", str(folder), "--landmark-sd-mm", "-1"]) == 2
+
+
+def _fixture_vertebrae(folder, scale_mm: float):
+    from fcr_clinic.analysis.levels import VERTEBRA_INDEX, find_levels
+    from fcr_clinic.analysis.patient import check_landmarks, patient_input_from_folder
+
+    landmarks, _, _ = check_landmarks(patient_input_from_folder(folder))
+    pairs = find_levels(landmarks)
+    names = sorted({n for pair in pairs for n in pair}, key=VERTEBRA_INDEX.__getitem__)
+    index = {n: i for i, n in enumerate(names)}
+    vertebrae = {v: np.stack([landmarks.corners[v][n] for n in names]) * scale_mm for v in VIEWS}
+    return (vertebrae, np.array([index[u] for u, _ in pairs]), np.array([index[lo] for _, lo in pairs]))
+
+
+@pytest.mark.parametrize("patient", ["P001", "P002", "P004", "P008"])  # both facings, 2- and 4-corner S1
+def test_the_fast_monte_carlo_gives_the_numbers_of_the_general_measurement(patient):
+    """level_uncertainty's component-form kernel against segment_kinematics on the very same draws."""
+    from pathlib import Path
+
+    from fcr_clinic.analysis.uncertainty import _level_uncertainty_general
+
+    vertebrae, upper, lower = _fixture_vertebrae(Path(__file__).resolve().parents[1] / "fixtures" / "cohort" / patient,
+                                                 0.42)
+    perturbed = perturbed_vertebrae(vertebrae, {v: 0.5 for v in VIEWS}, draws=1500, seed=4)
+    fast, general = level_uncertainty(perturbed, upper, lower), _level_uncertainty_general(perturbed, upper, lower)
+    for name in ("rotation_sd_deg", "translation_sd", "scale_sd", "fcr_sd_major", "fcr_sd_minor"):
+        np.testing.assert_allclose(getattr(fast, name), getattr(general, name), rtol=1e-12, err_msg=name)
+    np.testing.assert_allclose(fast.fcr_ellipse_deg, general.fcr_ellipse_deg, atol=1e-9)
+    np.testing.assert_allclose(fast.rotation_draws, general.rotation_draws, atol=1e-12)
+
+
+def test_an_upper_vertebra_with_three_corners_takes_the_general_path():
+    from pathlib import Path
+
+    from fcr_clinic.analysis.uncertainty import _level_uncertainty_general
+
+    vertebrae, upper, lower = _fixture_vertebrae(Path(__file__).resolve().parents[1] / "fixtures" / "cohort" / "P001",
+                                                 0.42)
+    vertebrae["flexion"][0, 2] = np.nan  # L1's posterior inferior corner not digitised in flexion
+    perturbed = perturbed_vertebrae(vertebrae, {v: 0.5 for v in VIEWS}, draws=500, seed=4)
+    fast, general = level_uncertainty(perturbed, upper, lower), _level_uncertainty_general(perturbed, upper, lower)
+    np.testing.assert_array_equal(fast.rotation_sd_deg, general.rotation_sd_deg)
+    assert np.all(np.isfinite(fast.rotation_sd_deg))

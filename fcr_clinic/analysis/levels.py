@@ -20,7 +20,7 @@ from fcr_clinic.analysis.findings import Finding, assess, measurement_interval
 from fcr_clinic.analysis.frames import vertebra_frame
 from fcr_clinic.analysis.quality import FALLBACK_LIMITS, one_sided_z, residual_limit, two_sided_z
 from fcr_clinic.analysis.reference import ReferenceInterval, level_region, reference_for
-from fcr_clinic.analysis.segments import SegmentKinematics, lordosis_deg, segment_kinematics
+from fcr_clinic.analysis.segments import SegmentKinematics, centroid, lordosis_deg, segment_kinematics
 from fcr_clinic.analysis.uncertainty import LevelUncertainty, level_uncertainty, perturbed_vertebrae
 from fcr_clinic.kinematics import planar_motion
 from fcr_clinic.kinematics.uncertainty import nan_std
@@ -518,8 +518,7 @@ def _lordosis(region: str, members: list[LevelResult], batch: _Batch):
         c = corners[view]
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)
-            return lordosis_deg(c[..., cranial, :, :], c[..., caudal, :, :], endplate,
-                                np.nanmean(c[..., above, :, :], axis=-2))
+            return lordosis_deg(c[..., cranial, :, :], c[..., caudal, :, :], endplate, centroid(c[..., above, :, :]))
 
     values = {v: _none_if_nan(angle(batch.vertebrae, v)) for v in VIEWS}
     sds = {v: (_none_if_nan(nan_std(angle(batch.perturbed, v))) if batch.perturbed is not None else None)

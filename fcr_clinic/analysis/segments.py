@@ -56,7 +56,7 @@ def endplate_angle_deg(upper_in_frame: np.ndarray, lower_in_frame: np.ndarray) -
     return np.degrees(np.arctan2(cross, dot))
 
 
-def _centroid(corners: np.ndarray) -> np.ndarray:
+def centroid(corners: np.ndarray) -> np.ndarray:
     """Mean of the present corners ``(B, 4, 2) -> (B, 2)`` (NaN when none); explicit sums, no nanmean."""
     total = corners[..., 0, :] + corners[..., 1, :] + corners[..., 2, :] + corners[..., 3, :]
     if not np.isnan(total).any():
@@ -84,7 +84,7 @@ def segment_kinematics(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray
     for view in VIEWS:
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
             warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN rows are failed levels, reported as such
-            frame = vertebra_frame(lower[view], above_centroid=_centroid(upper[view]))
+            frame = vertebra_frame(lower[view], above_centroid=centroid(upper[view]))
             upper_frame = frame.to_frame(upper[view])
             lower_frame = frame.to_frame(lower[view]) if (film_angles or lower_in_frame) else None
             if film_angles:
@@ -121,9 +121,9 @@ def lordosis_deg(cranial: np.ndarray, caudal: np.ndarray, endplate: str, above_c
     """
     front, back = (AS, PS) if endplate == "superior" else (AI, PI)
     frame = vertebra_frame(caudal, above_centroid=above_caudal)
-    def in_frame(direction: np.ndarray) -> np.ndarray:
-        return np.stack([np.sum(direction * frame.x_axis, axis=-1), np.sum(direction * frame.y_axis, axis=-1)], -1)
-    caudal_dir = in_frame(caudal[..., front, :] - caudal[..., back, :])
-    cranial_dir = in_frame(cranial[..., front, :] - cranial[..., back, :])
-    cross = caudal_dir[..., 0] * cranial_dir[..., 1] - caudal_dir[..., 1] * cranial_dir[..., 0]
-    return np.degrees(np.arctan2(cross, np.sum(caudal_dir * cranial_dir, axis=-1)))
+    # The frame is orthonormal, so the angle between the two directions is the image angle, its sign
+    # flipped where the frame is mirrored relative to the image (det [x y] = -1: facing the other way).
+    handedness = frame.x_axis[..., 0] * frame.y_axis[..., 1] - frame.x_axis[..., 1] * frame.y_axis[..., 0]
+    ax, ay = caudal[..., front, 0] - caudal[..., back, 0], caudal[..., front, 1] - caudal[..., back, 1]
+    bx, by = cranial[..., front, 0] - cranial[..., back, 0], cranial[..., front, 1] - cranial[..., back, 1]
+    return np.degrees(np.arctan2((ax * by - ay * bx) * handedness, ax * bx + ay * by))

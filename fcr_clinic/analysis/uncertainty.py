@@ -30,7 +30,7 @@ import numpy as np
 
 from fcr_clinic.analysis.frames import vertebra_frame
 from fcr_clinic.analysis.segments import segment_kinematics
-from fcr_clinic.kinematics.uncertainty import nan_std, robust_covariance_ellipse
+from fcr_clinic.kinematics.uncertainty import nan_std, robust_covariance_ellipse, robust_covariance_ellipse_xy
 from fcr_clinic.landmarks.model import VIEWS
 
 
@@ -58,13 +58,15 @@ class LevelUncertainty:
 
 @lru_cache(maxsize=16)
 def _standard_normals(seed: int, draws: int, shape: tuple[int, ...]) -> np.ndarray:
-    """The seeded standard normals of every view, ``(views, 2, draws, *shape[:-1])``: the two frame
-    components apart and contiguous, drawn once per process.
+    """The seeded standard normals of every view, ``(views, 2, corners, vertebrae, draws)``: the two
+    frame components and the corners apart, each a contiguous (vertebrae, draws) block, drawn once per
+    process.
 
     Every patient with the same number of vertebrae uses the same numbers (as a fresh generator of the
     same seed would give), so caching them changes no result and spares the generator per patient."""
     rng = np.random.default_rng(seed)
-    bank = np.stack([np.moveaxis(rng.standard_normal((draws,) + tuple(shape)), -1, 0) for _ in VIEWS])
+    # (draws, V, 4, 2) per view, as drawn; then component, corner, vertebra, draw
+    bank = np.stack([rng.standard_normal((draws,) + tuple(shape)).transpose(3, 2, 1, 0) for _ in VIEWS])
     bank = np.ascontiguousarray(bank)
     bank.flags.writeable = False
     return bank
@@ -81,6 +83,12 @@ def perturbed_vertebrae(vertebrae: dict[str, np.ndarray], sigma: dict[str, float
     sigma : per view, SD of each corner coordinate in the working units
     draws : number of copies
     seed : seed of the random generator
+
+    Returns
+    -------
+    dict of view -> (draws, V, 4, 2) arrays.  Each is a view of a component-major ``(4, 2, V, draws)``
+    array (each coordinate of each corner a contiguous block), the layout :func:`level_uncertainty`
+    works in.
     """
     bank = _standard_normals(seed, draws, vertebrae[VIEWS[0]].shape)
     out = {}
@@ -95,12 +103,20 @@ def perturbed_vertebrae(vertebrae: dict[str, np.ndarray], sigma: dict[str, float
         defined = np.all(np.isfinite(frame.x_axis) & np.isfinite(frame.y_axis), axis=-1)[:, None]
         x_axis = np.where(defined, frame.x_axis, np.array([1.0, 0.0])) * sigma[view]  # (V, 2)
         y_axis = np.where(defined, frame.y_axis, np.array([0.0, 1.0])) * sigma[view]
-        along_x, along_y = bank[view_index]  # (draws, V, 4) standard normals along each vertebra's axes
-        moved = np.empty((draws,) + corners.shape)
-        moved[..., 0] = corners[..., 0] + along_x * x_axis[:, None, 0] + along_y * y_axis[:, None, 0]
-        moved[..., 1] = corners[..., 1] + along_x * x_axis[:, None, 1] + along_y * y_axis[:, None, 1]
-        out[view] = moved
+        along_x, along_y = bank[view_index]  # (4, V, draws) standard normals along each vertebra's axes
+        moved = np.empty((4, 2, corners.shape[0], draws))
+        for axis in range(2):
+            target = moved[:, axis]
+            np.multiply(along_x, x_axis[None, :, axis, None], out=target)
+            target += along_y * y_axis[None, :, axis, None]
+            target += corners[:, :, axis].T[:, :, None]
+        out[view] = moved.transpose(3, 2, 0, 1)
     return out
+
+
+def _component_major(perturbed: np.ndarray) -> np.ndarray:
+    """``(draws, V, 4, 2)`` -> ``(4, 2, V, draws)``: free for the arrays of :func:`perturbed_vertebrae`."""
+    return np.ascontiguousarray(perturbed.transpose(2, 3, 1, 0))
 
 
 def level_uncertainty(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,
@@ -111,7 +127,138 @@ def level_uncertainty(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,
     ----------
     perturbed : per view, ``(draws, V, 4, 2)`` from :func:`perturbed_vertebrae`
     upper_index, lower_index : ``(L,)`` index into the vertebrae of each level's upper and lower vertebra
+
+    Notes
+    -----
+    The measurement is that of :func:`~fcr_clinic.analysis.segments.segment_kinematics` (frames of
+    the vertebrae below, normalisation by h, the complex least-squares motion, translation), written
+    out on component arrays (levels x draws each, the draws contiguous), so that a patient's 2000 draws cost
+    about what its analysis does.  Upper vertebrae with a missing corner (``--lenient``) take the
+    general path (:func:`segment_kinematics`, pairwise deletion).  The tests check that both give the
+    same numbers.
     """
+    upper_index, lower_index = np.asarray(upper_index), np.asarray(lower_index)
+    parts = {v: _component_major(perturbed[v]) for v in VIEWS}
+    # (4, 2, L, draws), contiguous: every coordinate below is one contiguous (L, draws) block
+    upper = {v: np.take(parts[v], upper_index, axis=2) for v in VIEWS}
+    # noise keeps a missing corner missing and a present one present: the first draw tells for all
+    if not all(np.isfinite(upper[v][..., 0]).all() for v in VIEWS):
+        return _level_uncertainty_general(perturbed, upper_index, lower_index)
+    lower = {v: np.take(parts[v], lower_index, axis=2) for v in VIEWS}
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rotation, scale, translation, fcr_x, fcr_y = _measure_draws(upper, lower)  # (L, draws)
+    major, minor, angle, _ = robust_covariance_ellipse_xy(fcr_x, fcr_y)
+    return LevelUncertainty(
+        rotation_sd_deg=nan_std(rotation, axis=-1),
+        translation_sd=nan_std(translation, axis=-1),
+        scale_sd=nan_std(scale, axis=-1),
+        fcr_sd_major=major,
+        fcr_sd_minor=minor,
+        fcr_ellipse_deg=np.degrees(angle),
+        rotation_draws=rotation.T,
+    )
+
+
+def _norm(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """sqrt(x^2 + y^2): several times faster than np.hypot, and exact enough for coordinates far from
+    overflow (mm or px)."""
+    out = x * x
+    out += y * y
+    return np.sqrt(out, out=out)
+
+
+def _frame_components(lower: np.ndarray, above: tuple[np.ndarray, np.ndarray]):
+    """The frame of each lower vertebra ``(4, 2, L, draws)``: origin, x axis, y axis, h, d, each (L, draws).
+
+    As :func:`~fcr_clinic.analysis.frames.vertebra_frame`; superior-only vertebrae (NaN inferior
+    corners, the same in every draw) are recomputed column by column with the endplate frame.
+    """
+    (asx, asy), (psx, psy), (pix, piy), (aix, aiy) = lower  # each (L, draws)
+    xx, xy = (asx + aix) - (psx + pix), (asy + aiy) - (psy + piy)
+    norm = _norm(xx, xy)
+    xx /= norm
+    xy /= norm
+    cx, cy = (asx + psx) - (aix + pix), (asy + psy) - (aiy + piy)  # towards cranial
+    side = np.where(xx * cy - xy * cx < 0, -1.0, 1.0)
+    ox, oy = (asx + psx + pix + aix) / 4, (asy + psy + piy + aiy) / 4
+    h = (_norm(asx - aix, asy - aiy) + _norm(psx - pix, psy - piy)) / 2
+    d = (_norm(asx - psx, asy - psy) + _norm(aix - pix, aiy - piy)) / 2
+    partial = np.flatnonzero(np.isnan(pix[:, 0]) & np.isnan(piy[:, 0]) & np.isnan(aix[:, 0]) & np.isnan(aiy[:, 0]))
+    if partial.size:
+        ax_, ay_, px_, py_ = asx[partial], asy[partial], psx[partial], psy[partial]
+        length = _norm(ax_ - px_, ay_ - py_)
+        mx, my = (ax_ + px_) / 2, (ay_ + py_) / 2
+        ux, uy = (ax_ - px_) / length, (ay_ - py_) / length
+        tx, ty = above[0][partial] - mx, above[1][partial] - my
+        xx[partial], xy[partial] = ux, uy
+        side[partial] = np.where(ux * ty - uy * tx < 0, -1.0, 1.0)
+        ox[partial], oy[partial] = mx, my
+        h[partial] = length
+        d[partial] = length
+    return ox, oy, xx, xy, -xy * side, xx * side, h, d
+
+
+def _dot4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Sum over the 4 corners (leading axis) of ``a * b``, in corner order."""
+    out = a[0] * b[0]
+    for k in (1, 2, 3):
+        out += a[k] * b[k]
+    return out
+
+
+def _measure_draws(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]):
+    """Rotation (deg, positive in flexion), scale, translation (d) and FCR (x, y in h) of every draw
+    and level, ``(L, draws)`` each, from ``(4, 2, L, draws)`` corners (upper complete)."""
+    normalised, endplate_x = {}, {}
+    for view in VIEWS:
+        up = upper[view]
+        centroid = ((up[0, 0] + up[1, 0]) + (up[2, 0] + up[3, 0])) / 4, ((up[0, 1] + up[1, 1]) + (up[2, 1] + up[3, 1])) / 4
+        ox, oy, xx, xy, yx, yy, h, d = _frame_components(lower[view], centroid)
+        # the frame's axes divided by h: the corners come out normalised in one pass
+        xx /= h
+        xy /= h
+        yx /= h
+        yy /= h
+        offset_x, offset_y = ox * xx + oy * xy, ox * yx + oy * yy
+        ux, uy = np.empty((4,) + h.shape), np.empty((4,) + h.shape)
+        for k in range(4):
+            np.multiply(up[k, 0], xx, out=ux[k])
+            ux[k] += up[k, 1] * xy
+            ux[k] -= offset_x
+            np.multiply(up[k, 0], yx, out=uy[k])
+            uy[k] += up[k, 1] * yy
+            uy[k] -= offset_y
+        # translation: x of the inferior endplate midpoint (PI, AI) in the frame, over d (x is in h here)
+        endplate_x[view] = (ux[2] + ux[3]) / 2 * (h / d)
+        normalised[view] = ux, uy
+    (ex, ey), (fx, fy) = normalised["extension"], normalised["flexion"]
+    # complex least squares f ~ c e + b of the centred points (kinematics.planar, module docstring)
+    mex, mey, mfx, mfy = (((a[0] + a[1]) + (a[2] + a[3])) / 4 for a in (ex, ey, fx, fy))
+    ex -= mex
+    ey -= mey
+    fx -= mfx
+    fy -= mfy
+    ee = _dot4(ex, ex) + _dot4(ey, ey)
+    cr = (_dot4(ex, fx) + _dot4(ey, fy)) / ee
+    ci = (_dot4(ex, fy) - _dot4(ey, fx)) / ee
+    scale = _norm(cr, ci)
+    rotation = np.arctan2(ci, cr)
+    ur, ui = cr / scale, ci / scale
+    vx = mfx - (ur * mex - ui * mey)  # v = mean(after) - u mean(before)
+    vy = mfy - (ur * mey + ui * mex)
+    plus = np.abs(cr) + scale
+    cot_half = np.where(cr >= 0, plus / ci, ci / plus)  # cot(theta / 2) without cancellation
+    fcr_x = (vx - cot_half * vy) / 2
+    fcr_y = (vy + cot_half * vx) / 2
+    undefined = ~np.isfinite(cot_half)  # a rotation of exactly zero: no fixed point
+    if undefined.any():
+        fcr_x[undefined] = fcr_y[undefined] = np.nan
+    return -np.degrees(rotation), scale, endplate_x["flexion"] - endplate_x["extension"], fcr_x, fcr_y
+
+
+def _level_uncertainty_general(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,
+                               lower_index: np.ndarray) -> LevelUncertainty:
+    """:func:`level_uncertainty` through :func:`segment_kinematics` (any missing corners)."""
     kin = segment_kinematics({v: perturbed[v][:, upper_index] for v in VIEWS},
                              {v: perturbed[v][:, lower_index] for v in VIEWS}, film_angles=False,
                              lower_in_frame=False)  # (draws, L)

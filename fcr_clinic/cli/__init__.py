@@ -20,6 +20,7 @@ from typing import Callable, Sequence
 from fcr_clinic import __version__
 from fcr_clinic.cli._common import EXIT_FAILED, EXIT_OK, EXIT_PARTIAL, EXIT_USAGE, Parser
 from fcr_clinic.errors import FcrClinicError, InputError, UsageError
+from fcr_clinic.runs.allocator import keep_freed_memory
 
 __all__ = ["EXIT_FAILED", "EXIT_OK", "EXIT_PARTIAL", "EXIT_USAGE", "build_parser", "main"]
 
@@ -49,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (tests call ``main([...])`` in-process)."""
+    keep_freed_memory()  # the Monte Carlo's temporaries reuse freed memory (fcr_clinic.runs.allocator)
     parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv

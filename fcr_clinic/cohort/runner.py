@@ -33,6 +33,7 @@ from fcr_clinic.errors import FcrClinicError, InputError, OptionalDependencyErro
 from fcr_clinic.files import metadata_text, raw_cells, safe_cell, sha256_of, to_jsonable, write_table
 from fcr_clinic.imaging.load import DEFAULT_MAX_IMAGE_PIXELS, image_pixel_limit
 from fcr_clinic.landmarks.model import VIEWS
+from fcr_clinic.runs.allocator import keep_freed_memory
 from fcr_clinic.runs.identifiers import public_metadata, withheld_note
 from fcr_clinic.runs.lock import LOCK_NAME, OutputLock
 from fcr_clinic.runs.log import LOG_NAME, RunLog
@@ -332,6 +333,7 @@ DASK_BATCH_PATIENTS = 16
 
 def _process_batch(patients: list[PatientInput], out_dir: Path, options: RunOptions) -> list[PatientOutcome]:
     """process_patient for a batch of patients (one Dask task)."""
+    keep_freed_memory()  # as in the command line's processes (fcr_clinic.runs.allocator)
     return [process_patient(patient, out_dir, options) for patient in patients]
 
 

@@ -7,6 +7,7 @@ leading dimensions.
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -90,11 +91,25 @@ def robust_covariance_ellipse(samples, keep: float = 0.9, steps: int = 3):
 
 
 def _quantile_of_valid(values: np.ndarray, valid: np.ndarray, q: float) -> np.ndarray:
-    """``np.nanquantile`` (linear interpolation) of each row's valid values over the last axis, by one sort.
+    """``np.nanquantile`` (linear interpolation) of each row's valid values over the last axis.
 
-    NaN where a row has no valid value; several times faster than nanquantile on (levels, draws)."""
-    ordered = np.sort(np.where(valid, values, np.inf), axis=-1)
+    NaN where a row has no valid value.  When every row has the same number of valid values (the
+    usual Monte Carlo case) the two order statistics come from one ``np.partition`` (linear time);
+    otherwise from one sort.  Both give exactly the values of a full sort."""
     count = valid.sum(axis=-1)
+    masked = np.where(valid, values, np.inf)  # invalid values last
+    if count.size and np.all(count == count.flat[0]):
+        k = int(count.flat[0])
+        if k == 0:
+            return np.full(count.shape, np.nan)
+        position = q * (k - 1)
+        low = math.floor(position)
+        high = min(low + 1, k - 1)
+        ordered = np.partition(masked, sorted({low, high}), axis=-1)
+        below, above = ordered[..., low], ordered[..., high]
+        with np.errstate(invalid="ignore"):
+            return below + (position - low) * (above - below)
+    ordered = np.sort(masked, axis=-1)
     position = q * np.maximum(count - 1, 0)
     low = np.floor(position).astype(int)
     high = np.minimum(low + 1, np.maximum(count - 1, 0))
@@ -106,10 +121,31 @@ def _quantile_of_valid(values: np.ndarray, valid: np.ndarray, q: float) -> np.nd
     return np.where(count > 0, result, np.nan)
 
 
+def robust_covariance_ellipse_xy(x: np.ndarray, y: np.ndarray, keep: float = 0.9, steps: int = 3):
+    """:func:`robust_covariance_ellipse` of samples given as two component arrays ``(..., D)``.
+
+    The same numbers, without first stacking the components (the Monte Carlo of every patient has
+    them apart already).
+    """
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    valid = np.isfinite(x) & np.isfinite(y)
+    n = valid.sum(axis=-1)
+    enough = (n >= 3)[..., None, None]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return _robust_ellipse_components(x, y, valid, n, enough, keep, steps)
+
+
 def _robust_ellipse(x, valid, n, enough, keep, steps):
+    return _robust_ellipse_components(x[..., 0], x[..., 1], valid, n, enough, keep, steps)
+
+
+def _robust_ellipse_components(x, y, valid, n, enough, keep, steps):
     # component form on contiguous (..., D) arrays: the Monte Carlo calls this for every patient
-    xs = np.ascontiguousarray(np.where(valid, x[..., 0], 0.0))
-    ys = np.ascontiguousarray(np.where(valid, x[..., 1], 0.0))
+    all_valid = bool(valid.all())
+    xs = np.ascontiguousarray(x if all_valid else np.where(valid, x, 0.0))
+    ys = np.ascontiguousarray(y if all_valid else np.where(valid, y, 0.0))
 
     def moments(weights: np.ndarray, mx: np.ndarray | None = None, my: np.ndarray | None = None):
         total = weights.sum(axis=-1)
@@ -144,7 +180,16 @@ def _robust_ellipse(x, valid, n, enough, keep, steps):
 def nan_std(samples, axis: int = -1) -> np.ndarray:
     """Sample standard deviation (ddof 1) ignoring NaN; NaN where fewer than 3 values."""
     x = np.asarray(samples, dtype=float)
-    n = np.sum(np.isfinite(x), axis=axis)
+    finite = np.isfinite(x)
+    if finite.all():  # the usual case: plain sums, the very numbers nansum would give
+        n = x.shape[axis]
+        if n < 3:
+            return np.full(np.sum(x, axis=axis).shape, np.nan)
+        mean = np.sum(x, axis=axis, keepdims=True) / n
+        deviation = x - mean
+        deviation *= deviation
+        return np.sqrt(np.sum(deviation, axis=axis) / (n - 1))
+    n = np.sum(finite, axis=axis)
     with np.errstate(invalid="ignore", divide="ignore"):
         mean = np.nansum(x, axis=axis, keepdims=True) / np.expand_dims(n, axis)
         var = np.nansum((x - mean) ** 2, axis=axis) / (n - 1)

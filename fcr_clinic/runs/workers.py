@@ -25,6 +25,8 @@ from dataclasses import dataclass
 from multiprocessing.connection import Connection, wait
 from typing import Any, Callable, Iterator, Sequence
 
+from fcr_clinic.runs.allocator import keep_freed_memory
+
 #: How often (seconds) a worker checks that its parent is alive where PR_SET_PDEATHSIG is not available.
 WATCHDOG_PERIOD_S = 0.5
 
@@ -94,6 +96,7 @@ def _die_with_parent(parent_pid: int) -> None:
 def worker_main(task_fd: int, result_fd: int, parent_pid: int) -> None:
     """The loop of a worker process: sys.path, then the target, then tasks until None or EOF."""
     _die_with_parent(parent_pid)
+    keep_freed_memory()
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's to handle
     tasks, results = Connection(task_fd, writable=False), Connection(result_fd, readable=False)
     try:
