@@ -475,10 +475,30 @@ def to_jsonable(value: Any) -> Any:
     return _plain(value)
 
 
+#: Nesting levels laid out one item per line; deeper values are written on one line.
+JSON_LAYOUT_DEPTH = 3
+_compact = json.JSONEncoder(sort_keys=True, allow_nan=False, separators=(", ", ": "))
+
+
+def _json_text(value: Any, depth: int, indent: str) -> str:
+    """Indented JSON down to JSON_LAYOUT_DEPTH, then the C encoder's one-line text.
+
+    (``json.dumps(indent=...)`` runs the pure-Python encoder over every value: a patient's result.json
+    took 8 ms that way, about the time of its whole analysis.)"""
+    if depth >= JSON_LAYOUT_DEPTH or not isinstance(value, (dict, list)) or not value:
+        return _compact.encode(value)
+    inner = indent + "  "
+    if isinstance(value, dict):
+        items = [f"{inner}{json.dumps(key)}: {_json_text(value[key], depth + 1, inner)}" for key in sorted(value)]
+        return "{\n" + ",\n".join(items) + "\n" + indent + "}"
+    items = [inner + _json_text(item, depth + 1, inner) for item in value]
+    return "[\n" + ",\n".join(items) + "\n" + indent + "]"
+
+
 def json_bytes(data: Any) -> bytes:
-    """The bytes :func:`write_json` writes (sorted keys, indent 2, NaN as null)."""
-    text = json.dumps(to_jsonable(data), indent=2, sort_keys=True, allow_nan=False)
-    return (text + "\n").encode("utf-8")
+    """The bytes :func:`write_json` writes: sorted keys, NaN as null, indented two spaces down to
+    JSON_LAYOUT_DEPTH levels, deeper values on one line."""
+    return (_json_text(to_jsonable(data), 0, "") + "\n").encode("utf-8")
 
 
 def write_json(path: str | Path, data: Any) -> Path:

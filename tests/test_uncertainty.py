@@ -210,6 +210,18 @@ def test_the_fast_monte_carlo_gives_the_numbers_of_the_general_measurement(patie
         np.testing.assert_allclose(getattr(fast, name), getattr(general, name), rtol=1e-12, err_msg=name)
     np.testing.assert_allclose(fast.fcr_ellipse_deg, general.fcr_ellipse_deg, atol=1e-9)
     np.testing.assert_allclose(fast.rotation_draws, general.rotation_draws, atol=1e-12)
+    from fcr_clinic.analysis.segments import centroid, lordosis_deg
+    from fcr_clinic.analysis.uncertainty import lordosis_draws
+
+    last = len(vertebrae["extension"]) - 1
+    for view in VIEWS:
+        for endplate in ("superior", "inferior"):
+            if endplate == "inferior" and np.isnan(vertebrae[view][last]).any():
+                continue  # a superior-only S1 has no inferior endplate
+            draws = perturbed[view]
+            np.testing.assert_allclose(lordosis_draws(perturbed, view, 0, last, last - 1, endplate),
+                                       lordosis_deg(draws[:, 0], draws[:, last], endplate, centroid(draws[:, last - 1])),
+                                       atol=1e-12)
 
 
 def test_an_upper_vertebra_with_three_corners_takes_the_general_path():

@@ -11,7 +11,7 @@ totals; :func:`compute_levels` returns only the levels.
 from __future__ import annotations
 
 import warnings
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Mapping
 
 import numpy as np
@@ -21,7 +21,7 @@ from fcr_clinic.analysis.frames import vertebra_frame
 from fcr_clinic.analysis.quality import FALLBACK_LIMITS, one_sided_z, residual_limit, two_sided_z
 from fcr_clinic.analysis.reference import ReferenceInterval, level_region, reference_for
 from fcr_clinic.analysis.segments import SegmentKinematics, centroid, lordosis_deg, segment_kinematics
-from fcr_clinic.analysis.uncertainty import LevelUncertainty, level_uncertainty, perturbed_vertebrae
+from fcr_clinic.analysis.uncertainty import LevelUncertainty, level_uncertainty, lordosis_draws, perturbed_vertebrae
 from fcr_clinic.kinematics import planar_motion
 from fcr_clinic.kinematics.uncertainty import nan_std
 from fcr_clinic.landmarks.model import VERTEBRA_INDEX, VIEWS, Landmarks, level_name
@@ -213,7 +213,11 @@ class LevelResult:
         return None if value is None or sd is None else measurement_interval(value, sd)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        # shallow, like row(): asdict() deep-copies every list of the geometry (half the time of writing
+        # result.json); the JSON writer converts the tuples and lists as they are
+        values = {f.name: getattr(self, f.name) for f in fields(self)}
+        values["geometry"] = {view: {f.name: getattr(g, f.name) for f in fields(g)} for view, g in self.geometry.items()}
+        return values
 
 
 @dataclass(frozen=True)
@@ -490,10 +494,11 @@ def _region_totals(levels: list[LevelResult], batch: _Batch) -> list[RegionTotal
             total_draws = member_draws.sum(axis=1)
             total_sd = _none_if_nan(nan_std(total_draws))
         divisible = abs(total) >= max(1.0, 3 * (total_sd or 0.0))
+        sds = (nan_std(member_draws / total_draws[:, None], axis=0) if divisible and draws is not None
+               else np.full(len(members), np.nan))
         for j, i in enumerate(members):
             shares[levels[i].level] = float(rotations[j] / total) if divisible else None
-            share_sds[levels[i].level] = (_none_if_nan(nan_std(member_draws[:, j] / total_draws))
-                                          if divisible and draws is not None else None)
+            share_sds[levels[i].level] = _none_if_nan(sds[j])
         lordosis, lordosis_sd, between = _lordosis(region, [levels[i] for i in members], batch)
         out.append(RegionTotals(region, names, contiguous, total, total_sd, shares, share_sds, lordosis,
                                 lordosis_sd, between))
@@ -521,8 +526,8 @@ def _lordosis(region: str, members: list[LevelResult], batch: _Batch):
             return lordosis_deg(c[..., cranial, :, :], c[..., caudal, :, :], endplate, centroid(c[..., above, :, :]))
 
     values = {v: _none_if_nan(angle(batch.vertebrae, v)) for v in VIEWS}
-    sds = {v: (_none_if_nan(nan_std(angle(batch.perturbed, v))) if batch.perturbed is not None else None)
-           for v in VIEWS}
+    sds = {v: (_none_if_nan(nan_std(lordosis_draws(batch.perturbed, v, cranial, caudal, above, endplate)))
+               if batch.perturbed is not None else None) for v in VIEWS}
     return values, sds, f"{names[0]} {endplate} endplate to {names[-1]} {endplate} endplate"
 
 

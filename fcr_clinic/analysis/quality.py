@@ -39,6 +39,8 @@ Without the corner SD (uncalibrated films without ``--landmark-sd-px``) or witho
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 #: Limits used when no error model is available: |scale - 1|, residual (h), rotation (deg).
@@ -51,14 +53,22 @@ def _stats():
     return stats
 
 
+@lru_cache(maxsize=64)
 def one_sided_z(alpha: float) -> float:
     """The normal quantile exceeded with probability ``alpha`` (2.58 for 0.005)."""
     return float(_stats().norm.isf(alpha))
 
 
+@lru_cache(maxsize=64)
 def two_sided_z(alpha: float) -> float:
     """The normal quantile exceeded in absolute value with probability ``alpha`` (2.81 for 0.005)."""
     return float(_stats().norm.isf(alpha / 2))
+
+
+@lru_cache(maxsize=256)
+def _chi2_isf(alpha: float, dof: int) -> float:
+    """The chi-square quantile exceeded with probability ``alpha`` (scipy's, computed once per pair)."""
+    return float(_stats().chi2.isf(alpha, dof))
 
 
 def residual_limit(n_points: np.ndarray, sigma_extension: np.ndarray, sigma_flexion: np.ndarray,
@@ -78,6 +88,7 @@ def residual_limit(n_points: np.ndarray, sigma_extension: np.ndarray, sigma_flex
     """
     n_points = np.asarray(n_points)
     dof = 2 * (n_points - 2)
-    quantile = _stats().chi2.isf(alpha, np.maximum(dof, 1))
+    distinct, where = np.unique(np.maximum(dof, 1), return_inverse=True)  # a few corner counts at most
+    quantile = np.array([_chi2_isf(alpha, int(k)) for k in distinct])[where].reshape(dof.shape)
     variance = np.asarray(sigma_flexion) ** 2 + np.asarray(scale) ** 2 * np.asarray(sigma_extension) ** 2
     return np.where(dof >= 2, np.sqrt(variance * quantile), np.nan)

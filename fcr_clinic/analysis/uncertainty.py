@@ -29,7 +29,7 @@ from functools import lru_cache
 import numpy as np
 
 from fcr_clinic.analysis.frames import vertebra_frame
-from fcr_clinic.analysis.segments import segment_kinematics
+from fcr_clinic.analysis.segments import centroid, lordosis_deg, segment_kinematics
 from fcr_clinic.kinematics.uncertainty import nan_std, robust_covariance_ellipse, robust_covariance_ellipse_xy
 from fcr_clinic.landmarks.model import VIEWS
 
@@ -86,11 +86,13 @@ def perturbed_vertebrae(vertebrae: dict[str, np.ndarray], sigma: dict[str, float
 
     Returns
     -------
-    dict of view -> (draws, V, 4, 2) arrays.  Each is a view of a component-major ``(4, 2, V, draws)``
-    array (each coordinate of each corner a contiguous block), the layout :func:`level_uncertainty`
-    works in.
+    dict of view -> (draws, V, 4, 2) arrays.  They are views of one component-major
+    ``(4, 2, views, V, draws)`` array (each coordinate of each corner of each view a contiguous block),
+    the layout :func:`level_uncertainty` works in.
     """
     bank = _standard_normals(seed, draws, vertebrae[VIEWS[0]].shape)
+    n_vertebrae = vertebrae[VIEWS[0]].shape[0]
+    moved_all = np.empty((4, 2, len(VIEWS), n_vertebrae, draws))
     out = {}
     for view_index, view in enumerate(VIEWS):
         corners = vertebrae[view]
@@ -104,7 +106,7 @@ def perturbed_vertebrae(vertebrae: dict[str, np.ndarray], sigma: dict[str, float
         x_axis = np.where(defined, frame.x_axis, np.array([1.0, 0.0])) * sigma[view]  # (V, 2)
         y_axis = np.where(defined, frame.y_axis, np.array([0.0, 1.0])) * sigma[view]
         along_x, along_y = bank[view_index]  # (4, V, draws) standard normals along each vertebra's axes
-        moved = np.empty((4, 2, corners.shape[0], draws))
+        moved = moved_all[:, :, view_index]
         for axis in range(2):
             target = moved[:, axis]
             np.multiply(along_x, x_axis[None, :, axis, None], out=target)
@@ -114,9 +116,17 @@ def perturbed_vertebrae(vertebrae: dict[str, np.ndarray], sigma: dict[str, float
     return out
 
 
-def _component_major(perturbed: np.ndarray) -> np.ndarray:
-    """``(draws, V, 4, 2)`` -> ``(4, 2, V, draws)``: free for the arrays of :func:`perturbed_vertebrae`."""
-    return np.ascontiguousarray(perturbed.transpose(2, 3, 1, 0))
+def _components(perturbed: dict[str, np.ndarray]) -> np.ndarray:
+    """The per-view ``(draws, V, 4, 2)`` arrays as one ``(4, 2, views, V, draws)`` array: the array they
+    are views of when they come from :func:`perturbed_vertebrae` (no copy), else a stacked copy."""
+    first = perturbed[VIEWS[0]]
+    base = first.base
+    draws, n_vertebrae = first.shape[:2]
+    if (base is not None and base.shape == (4, 2, len(VIEWS), n_vertebrae, draws) and base.flags.c_contiguous
+            and all(perturbed[v].base is base for v in VIEWS)
+            and all(np.shares_memory(perturbed[v], base[:, :, i]) for i, v in enumerate(VIEWS))):
+        return base
+    return np.stack([np.ascontiguousarray(perturbed[v].transpose(2, 3, 1, 0)) for v in VIEWS], axis=2)
 
 
 def level_uncertainty(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,
@@ -138,13 +148,13 @@ def level_uncertainty(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,
     same numbers.
     """
     upper_index, lower_index = np.asarray(upper_index), np.asarray(lower_index)
-    parts = {v: _component_major(perturbed[v]) for v in VIEWS}
-    # (4, 2, L, draws), contiguous: every coordinate below is one contiguous (L, draws) block
-    upper = {v: np.take(parts[v], upper_index, axis=2) for v in VIEWS}
+    parts = _components(perturbed)
+    # (4, 2, views, L, draws), contiguous: every coordinate below is one contiguous block
+    upper = np.take(parts, upper_index, axis=3)
     # noise keeps a missing corner missing and a present one present: the first draw tells for all
-    if not all(np.isfinite(upper[v][..., 0]).all() for v in VIEWS):
+    if not np.isfinite(upper[..., 0]).all():
         return _level_uncertainty_general(perturbed, upper_index, lower_index)
-    lower = {v: np.take(parts[v], lower_index, axis=2) for v in VIEWS}
+    lower = np.take(parts, lower_index, axis=3)
     with np.errstate(invalid="ignore", divide="ignore"):
         rotation, scale, translation, fcr_x, fcr_y = _measure_draws(upper, lower)  # (L, draws)
     major, minor, angle, _ = robust_covariance_ellipse_xy(fcr_x, fcr_y)
@@ -168,12 +178,12 @@ def _norm(x: np.ndarray, y: np.ndarray) -> np.ndarray:
 
 
 def _frame_components(lower: np.ndarray, above: tuple[np.ndarray, np.ndarray]):
-    """The frame of each lower vertebra ``(4, 2, L, draws)``: origin, x axis, y axis, h, d, each (L, draws).
+    """The frame of each lower vertebra ``(4, 2, ..., draws)``: origin, x axis, y axis, h, d, each (..., draws).
 
     As :func:`~fcr_clinic.analysis.frames.vertebra_frame`; superior-only vertebrae (NaN inferior
     corners, the same in every draw) are recomputed column by column with the endplate frame.
     """
-    (asx, asy), (psx, psy), (pix, piy), (aix, aiy) = lower  # each (L, draws)
+    (asx, asy), (psx, psy), (pix, piy), (aix, aiy) = lower  # each (..., draws)
     xx, xy = (asx + aix) - (psx + pix), (asy + aiy) - (psy + piy)
     norm = _norm(xx, xy)
     xx /= norm
@@ -183,8 +193,8 @@ def _frame_components(lower: np.ndarray, above: tuple[np.ndarray, np.ndarray]):
     ox, oy = (asx + psx + pix + aix) / 4, (asy + psy + piy + aiy) / 4
     h = (_norm(asx - aix, asy - aiy) + _norm(psx - pix, psy - piy)) / 2
     d = (_norm(asx - psx, asy - psy) + _norm(aix - pix, aiy - piy)) / 2
-    partial = np.flatnonzero(np.isnan(pix[:, 0]) & np.isnan(piy[:, 0]) & np.isnan(aix[:, 0]) & np.isnan(aiy[:, 0]))
-    if partial.size:
+    partial = np.isnan(pix[..., 0]) & np.isnan(piy[..., 0]) & np.isnan(aix[..., 0]) & np.isnan(aiy[..., 0])
+    if partial.any():
         ax_, ay_, px_, py_ = asx[partial], asy[partial], psx[partial], psy[partial]
         length = _norm(ax_ - px_, ay_ - py_)
         mx, my = (ax_ + px_) / 2, (ay_ + py_) / 2
@@ -208,30 +218,29 @@ def _dot4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def _measure_draws(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]):
     """Rotation (deg, positive in flexion), scale, translation (d) and FCR (x, y in h) of every draw
-    and level, ``(L, draws)`` each, from ``(4, 2, L, draws)`` corners (upper complete)."""
-    normalised, endplate_x = {}, {}
-    for view in VIEWS:
-        up = upper[view]
-        centroid = ((up[0, 0] + up[1, 0]) + (up[2, 0] + up[3, 0])) / 4, ((up[0, 1] + up[1, 1]) + (up[2, 1] + up[3, 1])) / 4
-        ox, oy, xx, xy, yx, yy, h, d = _frame_components(lower[view], centroid)
-        # the frame's axes divided by h: the corners come out normalised in one pass
-        xx /= h
-        xy /= h
-        yx /= h
-        yy /= h
-        offset_x, offset_y = ox * xx + oy * xy, ox * yx + oy * yy
-        ux, uy = np.empty((4,) + h.shape), np.empty((4,) + h.shape)
-        for k in range(4):
-            np.multiply(up[k, 0], xx, out=ux[k])
-            ux[k] += up[k, 1] * xy
-            ux[k] -= offset_x
-            np.multiply(up[k, 0], yx, out=uy[k])
-            uy[k] += up[k, 1] * yy
-            uy[k] -= offset_y
-        # translation: x of the inferior endplate midpoint (PI, AI) in the frame, over d (x is in h here)
-        endplate_x[view] = (ux[2] + ux[3]) / 2 * (h / d)
-        normalised[view] = ux, uy
-    (ex, ey), (fx, fy) = normalised["extension"], normalised["flexion"]
+    and level, ``(L, draws)`` each, from ``(4, 2, views, L, draws)`` corners (upper complete); both
+    views are computed in the same arrays."""
+    up = upper
+    centre = ((up[0, 0] + up[1, 0]) + (up[2, 0] + up[3, 0])) / 4, ((up[0, 1] + up[1, 1]) + (up[2, 1] + up[3, 1])) / 4
+    ox, oy, xx, xy, yx, yy, h, d = _frame_components(lower, centre)  # each (views, L, draws)
+    # the frame's axes divided by h: the corners come out normalised in one pass
+    xx /= h
+    xy /= h
+    yx /= h
+    yy /= h
+    offset_x, offset_y = ox * xx + oy * xy, ox * yx + oy * yy
+    ux, uy = np.empty((4,) + h.shape), np.empty((4,) + h.shape)
+    for k in range(4):
+        np.multiply(up[k, 0], xx, out=ux[k])
+        ux[k] += up[k, 1] * xy
+        ux[k] -= offset_x
+        np.multiply(up[k, 0], yx, out=uy[k])
+        uy[k] += up[k, 1] * yy
+        uy[k] -= offset_y
+    # translation: x of the inferior endplate midpoint (PI, AI) in the frame, over d (x is in h here)
+    endplate_x = (ux[2] + ux[3]) / 2 * (h / d)
+    e, f = VIEWS.index("extension"), VIEWS.index("flexion")
+    ex, ey, fx, fy = ux[:, e], uy[:, e], ux[:, f], uy[:, f]
     # complex least squares f ~ c e + b of the centred points (kinematics.planar, module docstring)
     mex, mey, mfx, mfy = (((a[0] + a[1]) + (a[2] + a[3])) / 4 for a in (ex, ey, fx, fy))
     ex -= mex
@@ -253,7 +262,33 @@ def _measure_draws(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]):
     undefined = ~np.isfinite(cot_half)  # a rotation of exactly zero: no fixed point
     if undefined.any():
         fcr_x[undefined] = fcr_y[undefined] = np.nan
-    return -np.degrees(rotation), scale, endplate_x["flexion"] - endplate_x["extension"], fcr_x, fcr_y
+    return -np.degrees(rotation), scale, endplate_x[f] - endplate_x[e], fcr_x, fcr_y
+
+
+def lordosis_draws(perturbed: dict[str, np.ndarray], view: str, cranial: int, caudal: int, above: int,
+                   endplate: str) -> np.ndarray:
+    """The film angle of :func:`~fcr_clinic.analysis.segments.lordosis_deg` for every draw ``(draws,)``.
+
+    ``perturbed``: from :func:`perturbed_vertebrae`; ``view``: the film; ``cranial``,
+    ``caudal``: the vertebrae whose endplates are compared; ``above``: the vertebra above the caudal
+    one (orients a superior-only frame).  Computed as :func:`_measure_draws` computes frames.
+    """
+    from fcr_clinic.landmarks.model import AI, AS, PI, PS
+
+    parts = np.take(_components(perturbed)[:, :, VIEWS.index(view)], [cranial, caudal, above], axis=2)  # (4, 2, 3, D)
+    if not np.isfinite(parts[:, :, 2, 0]).all():  # an incomplete vertebra above: the general path
+        draws = perturbed[view]
+        return lordosis_deg(draws[:, cranial], draws[:, caudal], endplate, centroid(draws[:, above]))
+    top = parts[..., 2:3, :]
+    centre = (((top[0, 0] + top[1, 0]) + (top[2, 0] + top[3, 0])) / 4,
+              ((top[0, 1] + top[1, 1]) + (top[2, 1] + top[3, 1])) / 4)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        _, _, xx, xy, yx, yy, _, _ = _frame_components(parts[..., 1:2, :], centre)
+    front, back = (AS, PS) if endplate == "superior" else (AI, PI)
+    ax, ay = parts[front, 0, 1] - parts[back, 0, 1], parts[front, 1, 1] - parts[back, 1, 1]
+    bx, by = parts[front, 0, 0] - parts[back, 0, 0], parts[front, 1, 0] - parts[back, 1, 0]
+    handedness = (xx * yy - xy * yx)[0]
+    return np.degrees(np.arctan2((ax * by - ay * bx) * handedness, ax * bx + ay * by))
 
 
 def _level_uncertainty_general(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,

@@ -218,7 +218,7 @@ def _fit_block(before: np.ndarray, after: np.ndarray, z: np.ndarray, scratch: np
         mean = np.add.reduce(z, axis=1)
     if np.isfinite(mean).all():  # a NaN or inf anywhere makes its item's sums non-finite
         if n:
-            mean /= n
+            mean.view(float)[...] *= 1.0 / n  # real multiply of both parts (complex division is slow)
         if few:
             np.subtract(before.T, mean[0], out=z[0])  # centred, point-major
             np.subtract(after.T, mean[1], out=z[1])
@@ -245,7 +245,10 @@ def _fit_block(before: np.ndarray, after: np.ndarray, z: np.ndarray, scratch: np
             points[:, ~weight] = 0.0
             count = weight.sum(axis=0)
         centre = np.add.reduce(points, axis=1)
-        centre /= np.maximum(count, 1)
+        if weight is None:
+            centre.view(float)[...] *= 1.0 / n  # as the fast path does, so the item gets the same numbers
+        else:
+            centre /= np.maximum(count, 1)
         points -= centre[:, None, :]
         if weight is not None:
             points *= weight
@@ -294,13 +297,13 @@ def _fit_points(z: np.ndarray, mean: np.ndarray, count, zero_rotation_tol, out: 
     # v = mean(after) - u mean(before), u = c / |c|
     translation = out.translation.view(np.complex128)[:, 0]
     np.multiply(mean[0], c, out=translation)
-    out.translation[:, 0] /= scale
-    out.translation[:, 1] /= scale
+    np.divide(out.translation, scale[:, None], out=out.translation)
     np.subtract(mean[1], translation, out=translation)
     # fcr = (v + i cot(theta/2) v) / 2
     plus = np.abs(cr)
     plus += scale
-    cot_half = np.where(cr >= 0, plus / ci, ci / plus)
+    cot_half = np.divide(plus, ci)
+    np.divide(ci, plus, out=cot_half, where=cr < 0)
     half = np.empty_like(c)
     half.real = 0.5
     np.multiply(cot_half, 0.5, out=half.imag)

@@ -90,14 +90,19 @@ def robust_covariance_ellipse(samples, keep: float = 0.9, steps: int = 3):
         return _robust_ellipse(x, valid, n, enough, keep, steps)
 
 
-def _quantile_of_valid(values: np.ndarray, valid: np.ndarray, q: float) -> np.ndarray:
+def _quantile_of_valid(values: np.ndarray, valid: np.ndarray | None, q: float) -> np.ndarray:
     """``np.nanquantile`` (linear interpolation) of each row's valid values over the last axis.
 
     NaN where a row has no valid value.  When every row has the same number of valid values (the
     usual Monte Carlo case) the two order statistics come from one ``np.partition`` (linear time);
-    otherwise from one sort.  Both give exactly the values of a full sort."""
-    count = valid.sum(axis=-1)
-    masked = np.where(valid, values, np.inf)  # invalid values last
+    otherwise from one sort.  Both give exactly the values of a full sort.  ``valid`` None: every value
+    is valid."""
+    if valid is None:
+        count = np.full(values.shape[:-1], values.shape[-1])
+        masked = values
+    else:
+        count = valid.sum(axis=-1)
+        masked = np.where(valid, values, np.inf)  # invalid values last
     if count.size and np.all(count == count.flat[0]):
         k = int(count.flat[0])
         if k == 0:
@@ -157,7 +162,8 @@ def _robust_ellipse_components(x, y, valid, n, enough, keep, steps):
         return mx, my, (dx * dx).sum(axis=-1) * scale, (dx * dy).sum(axis=-1) * scale, (dy * dy).sum(axis=-1) * scale
 
     weights = valid.astype(float)
-    mx, my, a, b, c = moments(weights, _quantile_of_valid(xs, valid, 0.5), _quantile_of_valid(ys, valid, 0.5))
+    every = None if all_valid else valid  # the quantiles skip their masks when every draw is valid
+    mx, my, a, b, c = moments(weights, _quantile_of_valid(xs, every, 0.5), _quantile_of_valid(ys, every, 0.5))
     usable = enough[..., 0, 0]
     for _ in range(steps):
         det = a * c - b * b
@@ -166,8 +172,16 @@ def _robust_ellipse_components(x, y, valid, n, enough, keep, steps):
         ia, ib, ic = (np.where(invertible, c / det, 1.0), np.where(invertible, -b / det, 0.0),
                       np.where(invertible, a / det, 1.0))
         dx, dy = xs - mx[..., None], ys - my[..., None]
-        distance = ia[..., None] * dx * dx + 2 * ib[..., None] * dx * dy + ic[..., None] * dy * dy
-        limit = _quantile_of_valid(distance, valid & np.isfinite(distance), keep)
+        distance = dx * dx
+        distance *= ia[..., None]
+        cross = dx * dy
+        cross *= 2 * ib[..., None]
+        distance += cross
+        dy *= dy
+        dy *= ic[..., None]
+        distance += dy
+        finite = bool(np.isfinite(distance).all()) if all_valid else False
+        limit = _quantile_of_valid(distance, None if finite else valid & np.isfinite(distance), keep)
         weights = (valid & (distance <= limit[..., None])).astype(float)
         mx, my, a, b, c = moments(weights)
         factor = _trimmed_consistency(keep)
