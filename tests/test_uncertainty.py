@@ -219,7 +219,7 @@ def test_the_fast_monte_carlo_gives_the_numbers_of_the_general_measurement(patie
             if endplate == "inferior" and np.isnan(vertebrae[view][last]).any():
                 continue  # a superior-only S1 has no inferior endplate
             draws = perturbed[view]
-            np.testing.assert_allclose(lordosis_draws(perturbed, view, 0, last, last - 1, endplate),
+            np.testing.assert_allclose(lordosis_draws(perturbed, 0, last, last - 1, endplate)[view],
                                        lordosis_deg(draws[:, 0], draws[:, last], endplate, centroid(draws[:, last - 1])),
                                        atol=1e-12)
 

@@ -526,8 +526,8 @@ def _lordosis(region: str, members: list[LevelResult], batch: _Batch):
             return lordosis_deg(c[..., cranial, :, :], c[..., caudal, :, :], endplate, centroid(c[..., above, :, :]))
 
     values = {v: _none_if_nan(angle(batch.vertebrae, v)) for v in VIEWS}
-    sds = {v: (_none_if_nan(nan_std(lordosis_draws(batch.perturbed, v, cranial, caudal, above, endplate)))
-               if batch.perturbed is not None else None) for v in VIEWS}
+    draws = lordosis_draws(batch.perturbed, cranial, caudal, above, endplate) if batch.perturbed is not None else None
+    sds = {v: (_none_if_nan(nan_std(draws[v])) if draws is not None else None) for v in VIEWS}
     return values, sds, f"{names[0]} {endplate} endplate to {names[-1]} {endplate} endplate"
 
 

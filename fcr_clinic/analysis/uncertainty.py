@@ -58,15 +58,15 @@ class LevelUncertainty:
 
 @lru_cache(maxsize=16)
 def _standard_normals(seed: int, draws: int, shape: tuple[int, ...]) -> np.ndarray:
-    """The seeded standard normals of every view, ``(views, 2, corners, vertebrae, draws)``: the two
-    frame components and the corners apart, each a contiguous (vertebrae, draws) block, drawn once per
-    process.
+    """The seeded standard normals of every view, ``(2, corners, views, vertebrae, draws)``: the two
+    frame components and the corners apart, each a contiguous (views, vertebrae, draws) block, drawn
+    once per process.
 
     Every patient with the same number of vertebrae uses the same numbers (as a fresh generator of the
     same seed would give), so caching them changes no result and spares the generator per patient."""
     rng = np.random.default_rng(seed)
-    # (draws, V, 4, 2) per view, as drawn; then component, corner, vertebra, draw
-    bank = np.stack([rng.standard_normal((draws,) + tuple(shape)).transpose(3, 2, 1, 0) for _ in VIEWS])
+    # (draws, V, 4, 2) per view, as drawn (extension first); then component, corner, view, vertebra, draw
+    bank = np.stack([rng.standard_normal((draws,) + tuple(shape)).transpose(3, 2, 1, 0) for _ in VIEWS], axis=2)
     bank = np.ascontiguousarray(bank)
     bank.flags.writeable = False
     return bank
@@ -92,8 +92,8 @@ def perturbed_vertebrae(vertebrae: dict[str, np.ndarray], sigma: dict[str, float
     """
     bank = _standard_normals(seed, draws, vertebrae[VIEWS[0]].shape)
     n_vertebrae = vertebrae[VIEWS[0]].shape[0]
-    moved_all = np.empty((4, 2, len(VIEWS), n_vertebrae, draws))
-    out = {}
+    axes = np.empty((2, len(VIEWS), n_vertebrae, 2))  # (frame axis, view, vertebra, image coordinate) x sigma
+    corners_all = np.stack([vertebrae[v] for v in VIEWS])  # (views, V, 4, 2)
     for view_index, view in enumerate(VIEWS):
         corners = vertebrae[view]
         with np.errstate(invalid="ignore"), warnings.catch_warnings():
@@ -103,17 +103,16 @@ def perturbed_vertebrae(vertebrae: dict[str, np.ndarray], sigma: dict[str, float
             frame = vertebra_frame(corners, above_centroid=above)
         # a vertebra without a frame (a missing corner) gets its noise along the image axes
         defined = np.all(np.isfinite(frame.x_axis) & np.isfinite(frame.y_axis), axis=-1)[:, None]
-        x_axis = np.where(defined, frame.x_axis, np.array([1.0, 0.0])) * sigma[view]  # (V, 2)
-        y_axis = np.where(defined, frame.y_axis, np.array([0.0, 1.0])) * sigma[view]
-        along_x, along_y = bank[view_index]  # (4, V, draws) standard normals along each vertebra's axes
-        moved = moved_all[:, :, view_index]
-        for axis in range(2):
-            target = moved[:, axis]
-            np.multiply(along_x, x_axis[None, :, axis, None], out=target)
-            target += along_y * y_axis[None, :, axis, None]
-            target += corners[:, :, axis].T[:, :, None]
-        out[view] = moved.transpose(3, 2, 0, 1)
-    return out
+        axes[0, view_index] = np.where(defined, frame.x_axis, np.array([1.0, 0.0])) * sigma[view]  # (V, 2)
+        axes[1, view_index] = np.where(defined, frame.y_axis, np.array([0.0, 1.0])) * sigma[view]
+    along_x, along_y = bank  # (4, views, V, draws) standard normals along each vertebra's axes
+    moved_all = np.empty((4, 2, len(VIEWS), n_vertebrae, draws))
+    for coordinate in range(2):
+        target = moved_all[:, coordinate]
+        np.multiply(along_x, axes[0, None, :, :, coordinate, None], out=target)
+        target += along_y * axes[1, None, :, :, coordinate, None]
+        target += corners_all[..., coordinate].transpose(2, 0, 1)[..., None]
+    return {view: moved_all[:, :, i].transpose(3, 2, 0, 1) for i, view in enumerate(VIEWS)}
 
 
 def _components(perturbed: dict[str, np.ndarray]) -> np.ndarray:
@@ -256,7 +255,8 @@ def _measure_draws(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]):
     vx = mfx - (ur * mex - ui * mey)  # v = mean(after) - u mean(before)
     vy = mfy - (ur * mey + ui * mex)
     plus = np.abs(cr) + scale
-    cot_half = np.where(cr >= 0, plus / ci, ci / plus)  # cot(theta / 2) without cancellation
+    cot_half = np.divide(plus, ci)  # cot(theta / 2) without cancellation (kinematics.planar)
+    np.divide(ci, plus, out=cot_half, where=cr < 0)
     fcr_x = (vx - cot_half * vy) / 2
     fcr_y = (vy + cot_half * vx) / 2
     undefined = ~np.isfinite(cot_half)  # a rotation of exactly zero: no fixed point
@@ -265,30 +265,32 @@ def _measure_draws(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]):
     return -np.degrees(rotation), scale, endplate_x[f] - endplate_x[e], fcr_x, fcr_y
 
 
-def lordosis_draws(perturbed: dict[str, np.ndarray], view: str, cranial: int, caudal: int, above: int,
-                   endplate: str) -> np.ndarray:
-    """The film angle of :func:`~fcr_clinic.analysis.segments.lordosis_deg` for every draw ``(draws,)``.
+def lordosis_draws(perturbed: dict[str, np.ndarray], cranial: int, caudal: int, above: int,
+                   endplate: str) -> dict[str, np.ndarray]:
+    """The film angle of :func:`~fcr_clinic.analysis.segments.lordosis_deg` for every draw, per view
+    ``(draws,)``, both views in one pass.
 
-    ``perturbed``: from :func:`perturbed_vertebrae`; ``view``: the film; ``cranial``,
-    ``caudal``: the vertebrae whose endplates are compared; ``above``: the vertebra above the caudal
-    one (orients a superior-only frame).  Computed as :func:`_measure_draws` computes frames.
+    ``perturbed``: from :func:`perturbed_vertebrae`; ``cranial``, ``caudal``: the vertebrae whose
+    endplates are compared; ``above``: the vertebra above the caudal one (orients a superior-only
+    frame).  Computed as :func:`_measure_draws` computes frames.
     """
     from fcr_clinic.landmarks.model import AI, AS, PI, PS
 
-    parts = np.take(_components(perturbed)[:, :, VIEWS.index(view)], [cranial, caudal, above], axis=2)  # (4, 2, 3, D)
-    if not np.isfinite(parts[:, :, 2, 0]).all():  # an incomplete vertebra above: the general path
-        draws = perturbed[view]
-        return lordosis_deg(draws[:, cranial], draws[:, caudal], endplate, centroid(draws[:, above]))
-    top = parts[..., 2:3, :]
+    parts = np.take(_components(perturbed), [cranial, caudal, above], axis=3)  # (4, 2, views, 3, D)
+    if not np.isfinite(parts[:, :, :, 2, 0]).all():  # an incomplete vertebra above: the general path
+        return {v: lordosis_deg(perturbed[v][:, cranial], perturbed[v][:, caudal], endplate,
+                                centroid(perturbed[v][:, above])) for v in VIEWS}
+    top = parts[..., 2, :]
     centre = (((top[0, 0] + top[1, 0]) + (top[2, 0] + top[3, 0])) / 4,
               ((top[0, 1] + top[1, 1]) + (top[2, 1] + top[3, 1])) / 4)
     with np.errstate(invalid="ignore", divide="ignore"):
-        _, _, xx, xy, yx, yy, _, _ = _frame_components(parts[..., 1:2, :], centre)
+        _, _, xx, xy, yx, yy, _, _ = _frame_components(parts[..., 1, :], centre)  # (views, D)
     front, back = (AS, PS) if endplate == "superior" else (AI, PI)
-    ax, ay = parts[front, 0, 1] - parts[back, 0, 1], parts[front, 1, 1] - parts[back, 1, 1]
-    bx, by = parts[front, 0, 0] - parts[back, 0, 0], parts[front, 1, 0] - parts[back, 1, 0]
-    handedness = (xx * yy - xy * yx)[0]
-    return np.degrees(np.arctan2((ax * by - ay * bx) * handedness, ax * bx + ay * by))
+    ax, ay = parts[front, 0, :, 1] - parts[back, 0, :, 1], parts[front, 1, :, 1] - parts[back, 1, :, 1]
+    bx, by = parts[front, 0, :, 0] - parts[back, 0, :, 0], parts[front, 1, :, 0] - parts[back, 1, :, 0]
+    handedness = xx * yy - xy * yx
+    angle = np.degrees(np.arctan2((ax * by - ay * bx) * handedness, ax * bx + ay * by))
+    return {v: angle[i] for i, v in enumerate(VIEWS)}
 
 
 def _level_uncertainty_general(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,

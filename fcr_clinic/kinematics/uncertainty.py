@@ -97,9 +97,16 @@ def _quantile_of_valid(values: np.ndarray, valid: np.ndarray | None, q: float) -
     usual Monte Carlo case) the two order statistics come from one ``np.partition`` (linear time);
     otherwise from one sort.  Both give exactly the values of a full sort.  ``valid`` None: every value
     is valid."""
-    if valid is None:
-        count = np.full(values.shape[:-1], values.shape[-1])
-        masked = values
+    if valid is None:  # every row has all its values: the two order statistics straight away
+        k = values.shape[-1]
+        if k == 0:
+            return np.full(values.shape[:-1], np.nan)
+        position = q * (k - 1)
+        low = math.floor(position)
+        high = min(low + 1, k - 1)
+        ordered = np.partition(values, [low, high] if high > low else low, axis=-1)
+        below, above = ordered[..., low], ordered[..., high]
+        return below + (position - low) * (above - below)
     else:
         count = valid.sum(axis=-1)
         masked = np.where(valid, values, np.inf)  # invalid values last
@@ -152,39 +159,50 @@ def _robust_ellipse_components(x, y, valid, n, enough, keep, steps):
     xs = np.ascontiguousarray(x if all_valid else np.where(valid, x, 0.0))
     ys = np.ascontiguousarray(y if all_valid else np.where(valid, y, 0.0))
 
-    def moments(weights: np.ndarray, mx: np.ndarray | None = None, my: np.ndarray | None = None):
+    def moments(mask: np.ndarray, mx: np.ndarray | None = None, my: np.ndarray | None = None):
+        """Mean (or the given centre), deviations from it, and the covariance (ddof 1) of the masked draws."""
+        weights = mask.astype(float)
         total = weights.sum(axis=-1)
         if mx is None:
-            mx = (xs * weights).sum(axis=-1) / total
-            my = (ys * weights).sum(axis=-1) / total
-        dx, dy = (xs - mx[..., None]) * weights, (ys - my[..., None]) * weights
+            mx = np.einsum("...d,...d->...", xs, weights) / total
+            my = np.einsum("...d,...d->...", ys, weights) / total
+        dx, dy = xs - mx[..., None], ys - my[..., None]
         scale = 1.0 / (total - 1)
-        return mx, my, (dx * dx).sum(axis=-1) * scale, (dx * dy).sum(axis=-1) * scale, (dy * dy).sum(axis=-1) * scale
+        wx = dx * weights
+        sxx = np.einsum("...d,...d->...", wx, dx) * scale
+        sxy = np.einsum("...d,...d->...", wx, dy) * scale
+        wx = np.multiply(dy, weights, out=wx)
+        syy = np.einsum("...d,...d->...", wx, dy) * scale
+        return mx, my, sxx, sxy, syy, dx, dy
 
-    weights = valid.astype(float)
     every = None if all_valid else valid  # the quantiles skip their masks when every draw is valid
-    mx, my, a, b, c = moments(weights, _quantile_of_valid(xs, every, 0.5), _quantile_of_valid(ys, every, 0.5))
+    mx, my, a, b, c, dx, dy = moments(valid, _quantile_of_valid(xs, every, 0.5), _quantile_of_valid(ys, every, 0.5))
     usable = enough[..., 0, 0]
+    factor = _trimmed_consistency(keep)
     for _ in range(steps):
         det = a * c - b * b
         invertible = usable & (det > 0) & np.isfinite(det)
-        # Mahalanobis distance with the closed-form inverse of the 2x2 covariance (identity where singular)
-        ia, ib, ic = (np.where(invertible, c / det, 1.0), np.where(invertible, -b / det, 0.0),
-                      np.where(invertible, a / det, 1.0))
-        dx, dy = xs - mx[..., None], ys - my[..., None]
+        # Mahalanobis distance with the closed-form inverse of the 2x2 covariance (identity where singular),
+        # about the centre of the previous estimate (dx, dy are the deviations from it)
+        if invertible.all():
+            ia, ib, ic = c / det, -b / det, a / det
+        else:
+            ia, ib, ic = (np.where(invertible, c / det, 1.0), np.where(invertible, -b / det, 0.0),
+                          np.where(invertible, a / det, 1.0))
         distance = dx * dx
         distance *= ia[..., None]
-        cross = dx * dy
-        cross *= 2 * ib[..., None]
-        distance += cross
+        dx *= dy
+        dx *= 2 * ib[..., None]
+        distance += dx
         dy *= dy
         dy *= ic[..., None]
         distance += dy
         finite = bool(np.isfinite(distance).all()) if all_valid else False
         limit = _quantile_of_valid(distance, None if finite else valid & np.isfinite(distance), keep)
-        weights = (valid & (distance <= limit[..., None])).astype(float)
-        mx, my, a, b, c = moments(weights)
-        factor = _trimmed_consistency(keep)
+        kept = distance <= limit[..., None]
+        if not all_valid:
+            kept &= valid
+        mx, my, a, b, c, dx, dy = moments(kept)
         a, b, c = a * factor, b * factor, c * factor
     cov = np.stack([np.stack([a, b], axis=-1), np.stack([b, c], axis=-1)], axis=-2)
     cov = np.where(enough, cov, np.nan)
