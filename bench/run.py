@@ -488,6 +488,24 @@ def item5_parallel(report: Report, sizes: Sizes, tmp: Path, cohorts: dict, measu
                                 1.8, f"{seconds(two['seconds'])} vs {seconds(one['seconds'])}"))
     except Exception as exc:  # noqa: BLE001
         report.not_measured(item, f"2 workers vs 1 ({n} patients)", str(exc))
+    small = max(1, n // 10)
+    name = f"the machine's own ceiling: 2 one-process runs at once vs 1 alone ({small} patients each)"
+    try:
+        # The same work in two independent processes at once: what two cores of this machine give when
+        # nothing is shared (no parent, no pipes); the 2-worker ratio above is judged against it.
+        from concurrent.futures import ThreadPoolExecutor
+
+        alone = run_worker("cohort", {"cohort": str(cohorts[small]), "out": str(tmp / "out5_alone")})["seconds"]
+        start = time.perf_counter()
+        with ThreadPoolExecutor(2) as pool:
+            runs = [pool.submit(run_worker, "cohort", {"cohort": str(cohorts[small]), "out": str(tmp / f"out5_pair{i}")})
+                    for i in range(2)]
+            pair = [r.result()["seconds"] for r in runs]
+        report.add(Figure(item, name, 2 * alone / max(pair), "x", "", "",
+                          f"each of the two took {seconds(pair[0])} and {seconds(pair[1])}, alone {seconds(alone)} "
+                          f"(wall of the pair {seconds(time.perf_counter() - start)}, with interpreter start)"))
+    except Exception as exc:  # noqa: BLE001
+        report.not_measured(item, name, str(exc))
     try:
         two = measured.get("jobs2") or run_worker("cohort", {"cohort": str(cohorts[n]), "out": str(tmp / "out5_2b"),
                                                              "jobs": 2})
