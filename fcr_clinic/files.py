@@ -429,8 +429,18 @@ def table_bytes(rows: Iterable[dict[str, Any]], columns: Sequence[str], *, raw: 
     # the csv module quotes a cell only for the characters of its line terminator: with CR LF a cell that
     # holds a lone CR is quoted too; each row then ends with LF alone
     writer = csv.writer(buffer, lineterminator="\r\n")
+    def text_of(value: Any) -> str:
+        kind = type(value)
+        if kind is float:  # the common cells first: a formatted finite float is a plain number, never a formula
+            return f"{value:.10g}" if math.isfinite(value) else ""
+        if value is None:
+            return ""
+        if kind is int:
+            return str(value)
+        return cell(format_cell(value))
+
     lines = []
-    for values in ([*header], *([cell(format_cell(row.get(c))) for c in columns] for row in rows)):
+    for values in ([*header], *([text_of(row.get(c)) for c in columns] for row in rows)):
         buffer.seek(0)
         buffer.truncate()
         writer.writerow(values)

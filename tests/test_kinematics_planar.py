@@ -329,7 +329,13 @@ def test_batch_equals_item_by_item(shape, seed, n):
         assert batch.status[idx] == one.status, idx
         assert batch.n_points[idx] == one.n_points
         for field in ("rotation", "scale", "residual", "translation", "fcr"):
-            np.testing.assert_allclose(getattr(batch, field)[idx], getattr(one, field), rtol=1e-13,
+            rtol = 1e-13
+            if field == "fcr" and np.isfinite(one.rotation) and one.rotation != 0:
+                # the FCR is known only as well as the angle: an ulp of the sums (numpy's vectorised loops
+                # round a batch's items and a lone item differently) moves the angle by ~1e-17 rad, which at
+                # a tiny rotation moves a far FCR by that fraction of the angle
+                rtol += 1e-13 / abs(float(one.rotation))
+            np.testing.assert_allclose(getattr(batch, field)[idx], getattr(one, field), rtol=rtol,
                                        atol=1e-13, equal_nan=True, err_msg=f"{field} at {idx}")
         # indexing the result gives the item's result
         assert batch[idx].status == one.status

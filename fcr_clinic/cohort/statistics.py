@@ -195,8 +195,11 @@ def cliffs_delta(x, y) -> Interval:
     if x.size == 0 or y.size == 0:
         return Interval(None)
     m, n = x.size, y.size
-    greater = (x[:, None] > y[None, :]).sum()
-    ties = (x[:, None] == y[None, :]).sum()
+    # pairs with x > y and x == y, counted by sorting (O((m + n) log n), not an m x n table)
+    ordered = np.sort(y)
+    below = np.searchsorted(ordered, x, side="left")
+    greater = int(below.sum())
+    ties = int((np.searchsorted(ordered, x, side="right") - below).sum())
     theta_hat = float((greater + 0.5 * ties) / (m * n))
     z2 = Z95**2
 

@@ -139,11 +139,6 @@ def _selected(rows: list[dict], measure: Measure, row_set: str) -> list[dict]:
     return [r for r in rows if _status(r, measure) != "failed"]
 
 
-def _values(rows: list[dict], measure: Measure, row_set: str) -> np.ndarray:
-    values = (row_value(r, measure.column) for r in _selected(rows, measure, row_set))
-    return np.array([v for v in values if v is not None], dtype=float)
-
-
 def _frames(rows: list[dict]) -> list[str]:
     """The reference frames among ``rows``, body first (none: [''])."""
     found = {r.get("reference_frame") for r in rows if r.get("reference_frame")}
@@ -157,25 +152,95 @@ def _in_frame(rows: list[dict], measure: Measure, frame: str) -> list[dict]:
     return [r for r in rows if (r.get("reference_frame") or "") == frame]
 
 
+def _number(value) -> float:
+    """row_value as a float, NaN for None (the values of one column of many rows, parsed once)."""
+    if type(value) is float:  # the usual case: a number straight from the analysis
+        return value if value - value == 0.0 else np.nan
+    number = row_value({"v": value}, "v")
+    return np.nan if number is None else number
+
+
+class _Cell:
+    """The rows of one table cell (group, level [, frame]) with their columns parsed once, in row order."""
+
+    def __init__(self, index: "_Index", positions: np.ndarray):
+        self.index, self.positions = index, positions
+
+    @property
+    def rows(self) -> list[dict]:
+        return [self.index.all_rows[i] for i in self.positions]
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def statuses(self, measure: Measure) -> np.ndarray:
+        return self.index.column_status(measure.status_column)[self.positions]
+
+    def counts(self, measure: Measure) -> dict:
+        statuses = self.statuses(measure)
+        return {"n_levels": len(statuses), "n_ok": int(np.count_nonzero(statuses == "ok")),
+                "n_unreliable": int(np.count_nonzero(statuses == "unreliable")),
+                "n_failed": int(np.count_nonzero(statuses == "failed"))}
+
+    def values(self, measure: Measure, row_set: str) -> np.ndarray:
+        """As :func:`_values`: the measure's numbers of the selected rows, in row order."""
+        statuses = self.statuses(measure)
+        selected = statuses == "ok" if row_set == "ok" else statuses != "failed"
+        values = self.index.column_values(measure.column)[self.positions[selected]]
+        return values[~np.isnan(values)]
+
+
 class _Index:
-    """Rows by level and by group, for the tables' loops."""
+    """Rows by level and by group, for the tables' loops; each column parsed once for the whole cohort."""
 
     def __init__(self, rows: list[dict], groups: dict[str, str]):
+        self.all_rows = rows
         self.levels = sorted({r["level"] for r in rows}, key=level_key)
         self.by_level: dict[str, list[dict]] = {}
         self.by_group_level: dict[tuple[str, str], list[dict]] = {}
-        for row in rows:
+        positions: dict[tuple[str, str], list[int]] = {}
+        for i, row in enumerate(rows):
             self.by_level.setdefault(row["level"], []).append(row)
             self.by_group_level.setdefault((ALL, row["level"]), []).append(row)
+            positions.setdefault((ALL, row["level"]), []).append(i)
             group = groups.get(row["patient_id"])
             if group is not None:
                 self.by_group_level.setdefault((group, row["level"]), []).append(row)
+                positions.setdefault((group, row["level"]), []).append(i)
+        self._positions = {key: np.array(value, dtype=np.intp) for key, value in positions.items()}
+        self._values: dict[str, np.ndarray] = {}
+        self._status: dict[str, np.ndarray] = {}
+        self._frame: np.ndarray | None = None
+        self._frames: dict[str, list[str]] = {}
 
     def rows(self, group: str, level: str) -> list[dict]:
         return self.by_group_level.get((group, level), [])
 
     def frames(self, measure: Measure, level: str) -> list[str]:
-        return _frames(self.by_level.get(level, [])) if measure.by_frame else [""]
+        if not measure.by_frame:
+            return [""]
+        if level not in self._frames:
+            self._frames[level] = _frames(self.by_level.get(level, []))
+        return self._frames[level]
+
+    def column_values(self, column: str) -> np.ndarray:
+        if column not in self._values:
+            self._values[column] = np.array([_number(r.get(column)) for r in self.all_rows], dtype=float)
+        return self._values[column]
+
+    def column_status(self, column: str) -> np.ndarray:
+        if column not in self._status:
+            self._status[column] = np.array([r.get(column) or "failed" for r in self.all_rows], dtype=object)
+        return self._status[column]
+
+    def cell(self, group: str, level: str, measure: Measure, frame: str) -> _Cell:
+        """The rows of a group at a level (and, for a measure stratified by frame, in that frame)."""
+        positions = self._positions.get((group, level), np.empty(0, dtype=np.intp))
+        if measure.by_frame:
+            if self._frame is None:
+                self._frame = np.array([r.get("reference_frame") or "" for r in self.all_rows], dtype=object)
+            positions = positions[self._frame[positions] == frame]
+        return _Cell(self, positions)
 
 
 def _counts(rows: list[dict], measure: Measure) -> dict:
@@ -200,15 +265,15 @@ def summarise_rows(rows: list[dict], groups: dict[str, str], measures: tuple[Mea
                 continue
             for measure in measures:
                 for frame in index.frames(measure, level):
-                    mine = _in_frame(level_rows, measure, frame)
-                    if not mine:
+                    mine = index.cell(group, level, measure, frame)
+                    if not len(mine):
                         continue
-                    counts = _counts(mine, measure)
+                    counts = mine.counts(measure)
                     for row_set in measure.row_sets:
                         table.append({"group": group, "level": level, "measure": measure.column,
                                       "unit": measure.unit_in(frame), "reference_frame": frame, "rows": row_set,
                                       "status_column": measure.status_column, **counts,
-                                      **describe(_values(mine, measure, row_set))})
+                                      **describe(mine.values(measure, row_set))})
     return table
 
 
@@ -245,9 +310,9 @@ def _family_text(a: str, b: str, row_set: str, measure: Measure) -> str:
     return f"{a} vs {b}, {row_set} rows: {what} at {where}"
 
 
-def _comparison(x_rows: list[dict], y_rows: list[dict], measure: Measure, row_set: str) -> dict:
+def _comparison(x_cell: _Cell, y_cell: _Cell, measure: Measure, row_set: str) -> dict:
     """The statistics of one comparison (its reason is set by the caller)."""
-    x, y = _values(x_rows, measure, row_set), _values(y_rows, measure, row_set)
+    x, y = x_cell.values(measure, row_set), y_cell.values(measure, row_set)
     dx, dy = describe(x), describe(y)
     entry = {"n_a": x.size, "n_b": y.size, "mean_a": dx["mean"], "mean_b": dy["mean"], "sd_a": dx["sd"],
              "sd_b": dy["sd"], "median_a": dx["median"], "median_b": dy["median"]}
@@ -295,14 +360,14 @@ def compare_groups(rows: list[dict], groups: dict[str, str], measures: tuple[Mea
                     if row_set not in measure.row_sets:
                         continue
                     for frame in index.frames(measure, level):
-                        x_rows = _in_frame(index.rows(a, level), measure, frame)
-                        y_rows = _in_frame(index.rows(b, level), measure, frame)
+                        x_cell = index.cell(a, level, measure, frame)
+                        y_cell = index.cell(b, level, measure, frame)
                         entry = {"level": level, "measure": measure.column, "unit": measure.unit_in(frame),
                                  "reference_frame": frame, "rows": row_set, "group_a": a, "group_b": b,
-                                 **_comparison(x_rows, y_rows, measure, row_set),
+                                 **_comparison(x_cell, y_cell, measure, row_set),
                                  "family": _family_text(a, b, row_set, measure), "reason": ""}
-                        short = [_shortfall(r, measure, row_set, g, level, frame)
-                                 for r, g, n in ((x_rows, a, entry["n_a"]), (y_rows, b, entry["n_b"])) if n < 2]
+                        short = [_shortfall(c.rows, measure, row_set, g, level, frame)
+                                 for c, g, n in ((x_cell, a, entry["n_a"]), (y_cell, b, entry["n_b"])) if n < 2]
                         if short:
                             entry["reason"] = "; ".join(short)
                         elif entry.get("welch_p") is None:
