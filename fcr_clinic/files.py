@@ -25,6 +25,7 @@ import contextvars
 import csv
 import hashlib
 import io
+import itertools
 import json
 import math
 import os
@@ -336,13 +337,18 @@ def _umask() -> int:
     return mask
 
 
-def _atomic_write_bytes(path: Path, data: bytes) -> None:
+def _atomic_write_bytes(path: Path, data: bytes | Iterable[bytes]) -> None:
+    """``data`` (bytes, or an iterable of chunks written one after the other) into ``path`` atomically."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f"{TEMPORARY_PREFIX}{path.name}.", dir=path.parent)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are ordinary shared files
     try:
         with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
+            if isinstance(data, (bytes, bytearray, memoryview)):
+                handle.write(data)
+            else:
+                for chunk in data:
+                    handle.write(chunk)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
@@ -413,12 +419,24 @@ def write_table(path: str | Path, rows: Iterable[dict[str, Any]], columns: Seque
     ``raw`` (default: the :func:`raw_cells` setting).  Raises ValueError when two columns would have the
     same name.
     """
-    return write_bytes(path, table_bytes(rows, columns, raw=raw, name=str(path)))
+    path = Path(path)
+    _atomic_write_bytes(path, _table_chunks(rows, columns, raw, str(path)))  # streamed: big tables are never held
+    return path
 
 
 def table_bytes(rows: Iterable[dict[str, Any]], columns: Sequence[str], *, raw: bool | None = None,
                 name: str = "table") -> bytes:
     """The bytes :func:`write_table` writes."""
+    return b"".join(_table_chunks(rows, columns, raw, name))
+
+
+#: Rows per chunk of a streamed table.
+_TABLE_CHUNK_ROWS = 2000
+
+
+def _table_chunks(rows: Iterable[dict[str, Any]], columns: Sequence[str], raw: bool | None,
+                  name: str) -> Iterator[bytes]:
+    """The table as UTF-8 chunks of a few thousand lines (header first)."""
     raw = _RAW_CELLS.get() if raw is None else raw
     cell = (lambda text: text) if raw else safe_cell
     header = [cell(str(c)) for c in columns]
@@ -440,12 +458,16 @@ def table_bytes(rows: Iterable[dict[str, Any]], columns: Sequence[str], *, raw: 
         return cell(format_cell(value))
 
     lines = []
-    for values in ([*header], *([text_of(row.get(c)) for c in columns] for row in rows)):
+    for values in itertools.chain([[*header]], ([text_of(row.get(c)) for c in columns] for row in rows)):
         buffer.seek(0)
         buffer.truncate()
         writer.writerow(values)
         lines.append(buffer.getvalue()[:-2] + "\n")
-    return "".join(lines).encode("utf-8")
+        if len(lines) >= _TABLE_CHUNK_ROWS:
+            yield "".join(lines).encode("utf-8")
+            lines = []
+    if lines:
+        yield "".join(lines).encode("utf-8")
 
 
 def _json_default(value: Any) -> Any:

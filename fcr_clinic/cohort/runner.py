@@ -559,11 +559,14 @@ def metadata_columns(outcomes: list[PatientOutcome], taken: Iterable[str]) -> di
 def _write_levels_table(path: Path, outcomes: list[PatientOutcome]) -> Path:
     """levels.csv: every patient's levels stacked, then each patient's metadata columns (the README's Outputs)."""
     names = metadata_columns(outcomes, LEVEL_COLUMNS)
-    rows = []
-    for o in outcomes:
-        meta = {names[k]: metadata_text(v) for k, v in o.metadata.items() if k in names}
-        rows.extend({**row, **meta} for row in o.rows)
-    return write_table(path, rows, [*LEVEL_COLUMNS, *names.values()])
+
+    def rows() -> Iterator[dict]:  # one row at a time: the table is streamed to the file, never held twice
+        for o in outcomes:
+            meta = {names[k]: metadata_text(v) for k, v in o.metadata.items() if k in names}
+            for row in o.rows:
+                yield {**row, **meta}
+
+    return write_table(path, rows(), [*LEVEL_COLUMNS, *names.values()])
 
 
 def _write_patients_table(path: Path, outcomes: list[PatientOutcome]) -> Path:
