@@ -236,3 +236,27 @@ def test_an_upper_vertebra_with_three_corners_takes_the_general_path():
     fast, general = level_uncertainty(perturbed, upper, lower), _level_uncertainty_general(perturbed, upper, lower)
     np.testing.assert_array_equal(fast.rotation_sd_deg, general.rotation_sd_deg)
     assert np.all(np.isfinite(fast.rotation_sd_deg))
+
+
+def test_draws_given_as_separate_arrays_give_the_same_numbers():
+    """level_uncertainty works on any (draws, V, 4, 2) arrays, not only the views perturbed_vertebrae returns."""
+    from pathlib import Path
+
+    vertebrae, upper, lower = _fixture_vertebrae(Path(__file__).resolve().parents[1] / "fixtures" / "cohort" / "P002",
+                                                 0.42)
+    perturbed = perturbed_vertebrae(vertebrae, {v: 0.5 for v in VIEWS}, draws=400, seed=2)
+    copies = {v: np.array(perturbed[v]) for v in VIEWS}  # plain C-ordered copies: no shared base array
+    a, b = level_uncertainty(perturbed, upper, lower), level_uncertainty(copies, upper, lower)
+    for name in ("rotation_sd_deg", "translation_sd", "scale_sd", "fcr_sd_major", "fcr_sd_minor", "rotation_draws"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name), err_msg=name)
+
+
+def test_the_allocator_setting_is_idempotent():
+    import sys
+
+    from fcr_clinic.runs.allocator import keep_freed_memory
+
+    first = keep_freed_memory()
+    assert keep_freed_memory() is first
+    if sys.platform.startswith("linux") and "glibc" in " ".join(__import__("platform").libc_ver()):
+        assert first is True
