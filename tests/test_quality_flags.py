@@ -135,3 +135,9 @@ def test_with_no_draws_the_residual_keeps_its_noise_model_and_scale_its_fixed_li
     assert all(b.rotation_sd_deg is None for b in no_draws)
     strict = measure_levels(landmarks, validation, mm, AnalysisSettings(uncertainty_draws=0, max_residual=0.0)).levels
     assert all("set for this run" in lv.message for lv in strict)
+    # the scale's fixed limit, when it fires without draws, says why it was used
+    loose = measure_levels(landmarks, validation, mm, AnalysisSettings(uncertainty_draws=0, max_scale_deviation=0.0)).levels
+    assert all("scale_out_of_range" in lv.flags for lv in loose)
+    assert not any("no error model" in lv.message for lv in loose)
+    uncalibrated = measure_levels(landmarks, validation, {v: None for v in VIEWS}, AnalysisSettings()).levels
+    assert all("without Monte Carlo draws" not in lv.message for lv in uncalibrated)

@@ -23,14 +23,14 @@ import numpy as np
 
 @dataclass(frozen=True)
 class VertebraFrame:
-    """Frame of a vertebra in image pixels (batch shape B).
+    """Frame of a vertebra in the units of its corners (image px, or mm when calibrated; batch shape B).
 
     Attributes
     ----------
-    origin : (B, 2) image position of the frame origin, px
+    origin : (B, 2) position of the frame origin, in the corners' units
     x_axis, y_axis : (B, 2) unit vectors (anterior, cranial) in image coordinates
-    height : (B) ``h`` in px
-    depth : (B) ``d`` in px
+    height : (B) ``h``, in the corners' units
+    depth : (B) ``d``, in the corners' units
     partial : (B) bool, True for a superior-only reference
     """
 
@@ -42,7 +42,7 @@ class VertebraFrame:
     partial: np.ndarray
 
     def to_frame(self, points: np.ndarray) -> np.ndarray:
-        """Image points ``(B, n, 2)`` (px) to frame coordinates ``(B, n, 2)`` (px, x anterior, y cranial)."""
+        """Points ``(B, n, 2)`` to frame coordinates ``(B, n, 2)`` (same units, x anterior, y cranial)."""
         points = np.asarray(points, dtype=float)
         dx = points[..., 0] - self.origin[..., None, 0]  # explicit components: reductions over an axis of
         dy = points[..., 1] - self.origin[..., None, 1]  # length 2 cost far more than two multiply-adds
@@ -52,7 +52,7 @@ class VertebraFrame:
         return out
 
     def to_image(self, points: np.ndarray) -> np.ndarray:
-        """Frame coordinates ``(B, n, 2)`` (px) back to image pixels."""
+        """Frame coordinates ``(B, n, 2)`` back to the corners' coordinates."""
         points = np.asarray(points, dtype=float)
         return (self.origin[..., None, :] + points[..., 0:1] * self.x_axis[..., None, :]
                 + points[..., 1:2] * self.y_axis[..., None, :])
@@ -63,10 +63,10 @@ def vertebra_frame(corners: np.ndarray, above_centroid: np.ndarray | None = None
 
     Parameters
     ----------
-    corners : (B, 4, 2) corners in AS, PS, PI, AI order, image px.  A row with both inferior
+    corners : (B, 4, 2) corners in AS, PS, PI, AI order (px or mm).  A row with both inferior
         corners NaN is a superior-only reference.
     above_centroid : (B, 2), optional
-        Centroid of the vertebra above, px; needed to orient y for superior-only references.
+        Centroid of the vertebra above, same units; needed to orient y for superior-only references.
     """
     corners = np.asarray(corners, dtype=float)
     # one contiguous (4, 2, B) copy: every step below works on whole contiguous coordinate arrays

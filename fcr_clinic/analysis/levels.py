@@ -393,8 +393,9 @@ def _quality_flags(i: int, upper: str, lower: str, rotation: float, batch: _Batc
         flags.append("scale_out_of_range")
         crossed = []
         if q["scale_model"][i]:
+            why = "without Monte Carlo draws" if q["residual_from_model"] else "no error model"
             crossed.append("beyond its digitisation noise" if q["scale_from_draws"]
-                           else f"by more than the fixed limit {FALLBACK_LIMITS['scale_deviation']:g} (no error model)")
+                           else f"by more than the fixed limit {FALLBACK_LIMITS['scale_deviation']:g} ({why})")
         if q["scale_user"][i]:
             crossed.append(f"by more than the limit {settings.max_scale_deviation:g} set for this run")
         reasons.append(f"scale {float(motion.scale[i]):.3f} differs from 1 {' and '.join(crossed)}: the motion is not "

@@ -388,8 +388,8 @@ def _comparison_section(summary) -> Section:
         "p-values are corrected for multiple comparisons within each family: "
         + "; ".join(f"{family} ({_plural(size, 'test')})" for family, size in families)
         + ". Holm controls the family-wise error rate, Benjamini–Hochberg (BH) the false discovery rate; a "
-        "highlighted Welch cell is significant at 0.05 after Holm. group_comparison.csv holds every measure, the "
-        "'all computed' rows and the families of the other measures." if families else
+        "highlighted Holm cell is significant at 0.05 after Holm's correction. group_comparison.csv holds every "
+        "measure, the 'all computed' rows and the families of the other measures." if families else
         "No comparison could be made: a comparison needs at least 2 values in each group.", "note")
     blocks: list[Block] = [note]
     pairs = sorted({(c["group_a"], c["group_b"]) for c in compared})
