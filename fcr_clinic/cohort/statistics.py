@@ -96,7 +96,9 @@ def _no_variation(x: np.ndarray, y: np.ndarray) -> bool:
     scale = max(float(np.max(np.abs(x))), float(np.max(np.abs(y))), 1e-300)
     spread = max(float(np.ptp(x)), float(np.ptp(y)))
     variance = x.var() + y.var()  # underflows for spreads of ~1e-160 and below
-    return spread <= 1e-12 * scale or not (np.isfinite(variance) and variance > 0)
+    # Welch's df squares the variances of the means (variance / n): below ~1e-154 that square leaves the
+    # normal range and loses its digits; 1e-140 keeps it there for samples of up to 10^7 values
+    return spread <= 1e-12 * scale or not (np.isfinite(variance) and variance >= 1e-140)
 
 
 def welch(x, y) -> dict:
