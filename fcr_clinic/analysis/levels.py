@@ -573,8 +573,12 @@ def measure_levels(
         d_mm = (kin.frames["extension"].depth + kin.frames["flexion"].depth) / 2
     else:
         h_mm = d_mm = np.full(len(pairs), np.nan)
-    failed_levels = np.array([bool(_failure_reasons(i, upper, lower, batch, validation, []))
-                              for i, (upper, lower) in enumerate(pairs)])
+    # why each level fails (reasons, flags), once: the views check below looks only at computed levels
+    failures = []
+    for i, (upper, lower) in enumerate(pairs):
+        failure_flags: list[str] = []
+        failures.append((_failure_reasons(i, upper, lower, batch, validation, failure_flags), failure_flags))
+    failed_levels = np.array([bool(reasons) for reasons, _ in failures])
     defined = np.isfinite(rotation_deg) & (motion.n_points >= 3) & ~failed_levels
     all_negative = bool(np.any(defined)) and bool(np.all(rotation_deg[defined] <= -settings.min_rotation_deg))
     patient_flags = dict(patient_flags or {})
@@ -589,7 +593,8 @@ def measure_levels(
         flags: list[str] = ["partial_reference"] if frame_kind == "superior_endplate" else []
         if any((v, vert) in inferred for v in VIEWS for vert in (upper, lower)):
             flags.append("corners_inferred")
-        failed = _failure_reasons(i, upper, lower, batch, validation, flags)
+        failed, failure_flags = failures[i]
+        flags += failure_flags
         if failed:
             results.append(LevelResult(level=name, upper=upper, lower=lower, status="failed", fcr_status="failed",
                                        region=region, reference_frame=frame_kind,

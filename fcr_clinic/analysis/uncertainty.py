@@ -31,7 +31,7 @@ import numpy as np
 from fcr_clinic.analysis.frames import vertebra_frame
 from fcr_clinic.analysis.segments import centroid, lordosis_deg, segment_kinematics
 from fcr_clinic.kinematics.uncertainty import nan_std, robust_covariance_ellipse, robust_covariance_ellipse_xy
-from fcr_clinic.landmarks.model import VIEWS
+from fcr_clinic.landmarks.model import AI, AS, PI, PS, VIEWS
 
 
 @dataclass(frozen=True)
@@ -207,6 +207,11 @@ def _frame_components(lower: np.ndarray, above: tuple[np.ndarray, np.ndarray]):
     return ox, oy, xx, xy, -xy * side, xx * side, h, d
 
 
+def _mean4(a: np.ndarray) -> np.ndarray:
+    """Mean over the 4 corners (leading axis), added in corner pairs."""
+    return ((a[0] + a[1]) + (a[2] + a[3])) / 4
+
+
 def _dot4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Sum over the 4 corners (leading axis) of ``a * b``, in corner order."""
     out = a[0] * b[0]
@@ -215,13 +220,12 @@ def _dot4(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
-def _measure_draws(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]):
+def _measure_draws(upper: np.ndarray, lower: np.ndarray):
     """Rotation (deg, positive in flexion), scale, translation (d) and FCR (x, y in h) of every draw
     and level, ``(L, draws)`` each, from ``(4, 2, views, L, draws)`` corners (upper complete); both
     views are computed in the same arrays."""
     up = upper
-    centre = ((up[0, 0] + up[1, 0]) + (up[2, 0] + up[3, 0])) / 4, ((up[0, 1] + up[1, 1]) + (up[2, 1] + up[3, 1])) / 4
-    ox, oy, xx, xy, yx, yy, h, d = _frame_components(lower, centre)  # each (views, L, draws)
+    ox, oy, xx, xy, yx, yy, h, d = _frame_components(lower, (_mean4(up[:, 0]), _mean4(up[:, 1])))  # (views, L, D)
     # the frame's axes divided by h: the corners come out normalised in one pass
     xx /= h
     xy /= h
@@ -241,7 +245,7 @@ def _measure_draws(upper: dict[str, np.ndarray], lower: dict[str, np.ndarray]):
     e, f = VIEWS.index("extension"), VIEWS.index("flexion")
     ex, ey, fx, fy = ux[:, e], uy[:, e], ux[:, f], uy[:, f]
     # complex least squares f ~ c e + b of the centred points (kinematics.planar, module docstring)
-    mex, mey, mfx, mfy = (((a[0] + a[1]) + (a[2] + a[3])) / 4 for a in (ex, ey, fx, fy))
+    mex, mey, mfx, mfy = (_mean4(a) for a in (ex, ey, fx, fy))
     ex -= mex
     ey -= mey
     fx -= mfx
@@ -274,17 +278,13 @@ def lordosis_draws(perturbed: dict[str, np.ndarray], cranial: int, caudal: int, 
     endplates are compared; ``above``: the vertebra above the caudal one (orients a superior-only
     frame).  Computed as :func:`_measure_draws` computes frames.
     """
-    from fcr_clinic.landmarks.model import AI, AS, PI, PS
-
     parts = np.take(_components(perturbed), [cranial, caudal, above], axis=3)  # (4, 2, views, 3, D)
     if not np.isfinite(parts[:, :, :, 2, 0]).all():  # an incomplete vertebra above: the general path
         return {v: lordosis_deg(perturbed[v][:, cranial], perturbed[v][:, caudal], endplate,
                                 centroid(perturbed[v][:, above])) for v in VIEWS}
     top = parts[..., 2, :]
-    centre = (((top[0, 0] + top[1, 0]) + (top[2, 0] + top[3, 0])) / 4,
-              ((top[0, 1] + top[1, 1]) + (top[2, 1] + top[3, 1])) / 4)
     with np.errstate(invalid="ignore", divide="ignore"):
-        _, _, xx, xy, yx, yy, _, _ = _frame_components(parts[..., 1, :], centre)  # (views, D)
+        _, _, xx, xy, yx, yy, _, _ = _frame_components(parts[..., 1, :], (_mean4(top[:, 0]), _mean4(top[:, 1])))
     front, back = (AS, PS) if endplate == "superior" else (AI, PI)
     ax, ay = parts[front, 0, :, 1] - parts[back, 0, :, 1], parts[front, 1, :, 1] - parts[back, 1, :, 1]
     bx, by = parts[front, 0, :, 0] - parts[back, 0, :, 0], parts[front, 1, :, 0] - parts[back, 1, :, 0]

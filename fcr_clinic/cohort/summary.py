@@ -118,7 +118,11 @@ def level_key(level: str) -> tuple[int, str]:
 
 def row_value(row: dict, column: str) -> float | None:
     """A level row's number in ``column``: None when empty, not a number or not finite."""
-    value = row.get(column)
+    return _as_number(row.get(column))
+
+
+def _as_number(value) -> float | None:
+    """A cell's number: None when empty, not a number or not finite."""
     if value is None or isinstance(value, bool):
         return None
     try:
@@ -156,7 +160,7 @@ def _number(value) -> float:
     """row_value as a float, NaN for None (the values of one column of many rows, parsed once)."""
     if type(value) is float:  # the usual case: a number straight from the analysis
         return value if value - value == 0.0 else np.nan
-    number = row_value({"v": value}, "v")
+    number = _as_number(value)
     return np.nan if number is None else number
 
 
@@ -196,16 +200,11 @@ class _Index:
     def __init__(self, rows: list[dict], groups: dict[str, str]):
         self.all_rows = rows
         self.levels = sorted({r["level"] for r in rows}, key=level_key)
-        self.by_level: dict[str, list[dict]] = {}
-        self.by_group_level: dict[tuple[str, str], list[dict]] = {}
         positions: dict[tuple[str, str], list[int]] = {}
         for i, row in enumerate(rows):
-            self.by_level.setdefault(row["level"], []).append(row)
-            self.by_group_level.setdefault((ALL, row["level"]), []).append(row)
             positions.setdefault((ALL, row["level"]), []).append(i)
             group = groups.get(row["patient_id"])
             if group is not None:
-                self.by_group_level.setdefault((group, row["level"]), []).append(row)
                 positions.setdefault((group, row["level"]), []).append(i)
         self._positions = {key: np.array(value, dtype=np.intp) for key, value in positions.items()}
         self._values: dict[str, np.ndarray] = {}
@@ -214,13 +213,13 @@ class _Index:
         self._frames: dict[str, list[str]] = {}
 
     def rows(self, group: str, level: str) -> list[dict]:
-        return self.by_group_level.get((group, level), [])
+        return [self.all_rows[i] for i in self._positions.get((group, level), ())]
 
     def frames(self, measure: Measure, level: str) -> list[str]:
         if not measure.by_frame:
             return [""]
         if level not in self._frames:
-            self._frames[level] = _frames(self.by_level.get(level, []))
+            self._frames[level] = _frames(self.rows(ALL, level))
         return self._frames[level]
 
     def column_values(self, column: str) -> np.ndarray:

@@ -97,30 +97,12 @@ def _quantile_of_valid(values: np.ndarray, valid: np.ndarray | None, q: float) -
     usual Monte Carlo case) the two order statistics come from one ``np.partition`` (linear time);
     otherwise from one sort.  Both give exactly the values of a full sort.  ``valid`` None: every value
     is valid."""
-    if valid is None:  # every row has all its values: the two order statistics straight away
-        k = values.shape[-1]
-        if k == 0:
-            return np.full(values.shape[:-1], np.nan)
-        position = q * (k - 1)
-        low = math.floor(position)
-        high = min(low + 1, k - 1)
-        ordered = np.partition(values, [low, high] if high > low else low, axis=-1)
-        below, above = ordered[..., low], ordered[..., high]
-        return below + (position - low) * (above - below)
-    else:
-        count = valid.sum(axis=-1)
-        masked = np.where(valid, values, np.inf)  # invalid values last
+    if valid is None:  # every row has all its values
+        return _quantile_of_first(values, values.shape[-1], q)
+    count = valid.sum(axis=-1)
+    masked = np.where(valid, values, np.inf)  # invalid values last
     if count.size and np.all(count == count.flat[0]):
-        k = int(count.flat[0])
-        if k == 0:
-            return np.full(count.shape, np.nan)
-        position = q * (k - 1)
-        low = math.floor(position)
-        high = min(low + 1, k - 1)
-        ordered = np.partition(masked, sorted({low, high}), axis=-1)
-        below, above = ordered[..., low], ordered[..., high]
-        with np.errstate(invalid="ignore"):
-            return below + (position - low) * (above - below)
+        return _quantile_of_first(masked, int(count.flat[0]), q)
     ordered = np.sort(masked, axis=-1)
     position = q * np.maximum(count - 1, 0)
     low = np.floor(position).astype(int)
@@ -131,6 +113,19 @@ def _quantile_of_valid(values: np.ndarray, valid: np.ndarray | None, q: float) -
     with np.errstate(invalid="ignore"):
         result = below + fraction * (above - below)
     return np.where(count > 0, result, np.nan)
+
+
+def _quantile_of_first(values: np.ndarray, k: int, q: float) -> np.ndarray:
+    """The ``q`` quantile of the ``k`` smallest values of each row (last axis), from one ``np.partition``."""
+    if k == 0:
+        return np.full(values.shape[:-1], np.nan)
+    position = q * (k - 1)
+    low = math.floor(position)
+    high = min(low + 1, k - 1)
+    ordered = np.partition(values, [low, high] if high > low else low, axis=-1)
+    below, above = ordered[..., low], ordered[..., high]
+    with np.errstate(invalid="ignore"):
+        return below + (position - low) * (above - below)
 
 
 def robust_covariance_ellipse_xy(x: np.ndarray, y: np.ndarray, keep: float = 0.9, steps: int = 3):

@@ -440,6 +440,11 @@ def _figures_section(images: dict[str, Image], has_reference: bool) -> Section:
     return Section("Plots", tuple(blocks))
 
 
+def _has_uncertainty(rows: list[dict]) -> bool:
+    """Whether the Monte Carlo uncertainty was computed for any level of the cohort."""
+    return any(row.get("rotation_sd_deg") is not None for row in rows)
+
+
 def _has_reference(rows: list[dict]) -> bool:
     """Whether any level of the cohort was judged against a reference (no lumbar text otherwise)."""
     return any(row.get("reference_source") for row in rows)
@@ -484,7 +489,7 @@ def _method_section_cohort(settings: AnalysisSettings | None, regions: tuple[str
                            rows: list[dict]) -> Section:
     # The patient report's method text only reads ``settings`` from its result.
     stated = settings if settings is not None else AnalysisSettings()
-    uncertainty = any(row.get("rotation_sd_deg") is not None for row in rows)
+    uncertainty = _has_uncertainty(rows)
     corner_sd_known = uncertainty or stated.landmark_sd_px is not None or any(row.get("h_mm") for row in rows)
     patient = method_section(stated, regions, has_reference=_has_reference(rows),
                              uncertainty=uncertainty if rows else None,
@@ -536,7 +541,7 @@ def cohort_figures(result, summary, settings: AnalysisSettings | None = None) ->
     stated = settings if settings is not None else AnalysisSettings()
     reference = _has_reference(rows)
     band = "; blue band and line: reference interval (mean ± 2 SD) and mean" if reference else ""
-    uncertainty = any(row.get("rotation_sd_deg") is not None for row in rows)
+    uncertainty = _has_uncertainty(rows)
     judged = ("The quality flags are judged against each level's own digitisation noise, so no single threshold line "
               "applies" if uncertainty else
               "Without the Monte Carlo spread the scale check uses a fixed limit (see the method)")

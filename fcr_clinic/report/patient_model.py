@@ -297,13 +297,8 @@ def _image_motion_section(result: PatientResult) -> Section | None:
         "the extension corners moved by them, in the same frame and units as the corner-based numbers. Its "
         "uncertainty combines the registration's covariance with the landmark error model of the extension "
         "corners" + (" (here the films have no pixel spacing and no --landmark-sd-px was given, so the intervals "
-                     "cover the registration only)" if _image_motion_without_corner_sd(result) else "")
+                     "cover the registration only)" if result.corner_sd is None else "")
         + ". Findings above are from the corners; check the overlays where the two disagree.", "small")))
-
-
-def _image_motion_without_corner_sd(result: PatientResult) -> bool:
-    """True when the corner error model is unknown (uncalibrated films, no --landmark-sd-px)."""
-    return result.corner_sd is None
 
 
 def _quality_basis_words(result: PatientResult) -> str:
