@@ -431,7 +431,7 @@ def table_bytes(rows: Iterable[dict[str, Any]], columns: Sequence[str], *, raw: 
 
 
 #: Rows per chunk of a streamed table.
-_TABLE_CHUNK_ROWS = 2000
+_TABLE_CHUNK_ROWS = 500
 
 
 def _table_chunks(rows: Iterable[dict[str, Any]], columns: Sequence[str], raw: bool | None,
@@ -485,7 +485,16 @@ def _json_default(value: Any) -> Any:
 def _plain(value: Any) -> Any:
     """One recursive pass: numpy scalars and arrays, paths, tuples to JSON types; NaN/inf to None;
     dict keys as ``json`` writes them."""
-    if isinstance(value, str) or value is None or isinstance(value, (bool, int)):
+    kind = type(value)  # the exact built-in types first: a patient's JSON has about 500 values
+    if kind is float:
+        return value if value - value == 0.0 else None  # inf - inf and nan - nan are nan
+    if kind is str or value is None or kind is int or kind is bool:
+        return value
+    if kind is dict:
+        return {(k if isinstance(k, str) else _json_key(k)): _plain(v) for k, v in value.items()}
+    if kind is list or kind is tuple:
+        return [_plain(v) for v in value]
+    if isinstance(value, str) or isinstance(value, (bool, int)):
         return value
     if isinstance(value, float):
         return value if math.isfinite(value) else None

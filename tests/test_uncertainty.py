@@ -4,12 +4,14 @@ digitisations of phantoms, and the ellipse summary against numpy."""
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fcr_clinic.analysis.levels import AnalysisSettings, segment_kinematics
 from fcr_clinic.analysis.patient import analyze_patient
 from fcr_clinic.analysis.uncertainty import level_uncertainty, perturbed_vertebrae
 from fcr_clinic.cli import main
-from fcr_clinic.kinematics.uncertainty import covariance_ellipse, nan_std
+from fcr_clinic.kinematics.uncertainty import _quantile_of_valid, covariance_ellipse, nan_std
 from fcr_clinic.landmarks.model import VIEWS
 from fcr_clinic.phantom import generate_spine, landmark_rows
 from spine_builder import build_spine, to_image, write_patient
@@ -260,3 +262,38 @@ def test_the_allocator_setting_is_idempotent():
     assert keep_freed_memory() is first
     if sys.platform.startswith("linux") and "glibc" in " ".join(__import__("platform").libc_ver()):
         assert first is True
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.integers(1, 40), st.integers(0, 3), st.floats(0, 1), st.integers(0, 2**32 - 1), st.booleans())
+def test_partition_quantiles_equal_numpys(n, missing, q, seed, ties):
+    """The partition-based quantile of each row's valid values is the linear interpolation between the two
+    order statistics of a full sort (exactly) and numpy's quantile (to rounding), with every row missing the
+    same number of values (the Monte Carlo case) and with rows missing different numbers."""
+    rng = np.random.default_rng(seed)
+    values = rng.normal(size=(3, n + missing))
+    if ties:
+        values = np.round(values, 1)
+    valid = np.ones(values.shape, dtype=bool)
+    for row in range(3):
+        valid[row, rng.permutation(n + missing)[:missing]] = False
+
+    def by_sort(mask):
+        got = []
+        for row, keep in zip(values, mask):
+            ordered = np.sort(row[keep])
+            position = q * (len(ordered) - 1)
+            low = int(np.floor(position))
+            high = min(low + 1, len(ordered) - 1)
+            got.append(ordered[low] + (position - low) * (ordered[high] - ordered[low]))
+        return np.array(got)
+
+    uneven = valid.copy()
+    uneven[0] = True
+    for mask in (valid, uneven):
+        got = _quantile_of_valid(values, mask, q)
+        np.testing.assert_array_equal(got, by_sort(mask))
+        np.testing.assert_allclose(got, np.nanquantile(np.where(mask, values, np.nan), q, axis=-1),
+                                   rtol=1e-13, atol=1e-15)
+    everything = np.ones(values.shape, dtype=bool)
+    np.testing.assert_array_equal(_quantile_of_valid(values, None, q), by_sort(everything))

@@ -491,11 +491,11 @@ def _region_totals(levels: list[LevelResult], batch: _Batch) -> list[RegionTotal
         shares: dict[str, float | None] = {}
         share_sds: dict[str, float | None] = {}
         if draws is not None:
-            member_draws = draws[:, members]
-            total_draws = member_draws.sum(axis=1)
+            member_draws = draws.T[members]  # (members, draws): each level's draws contiguous
+            total_draws = member_draws.sum(axis=0)
             total_sd = _none_if_nan(nan_std(total_draws))
         divisible = abs(total) >= max(1.0, 3 * (total_sd or 0.0))
-        sds = (nan_std(member_draws / total_draws[:, None], axis=0) if divisible and draws is not None
+        sds = (nan_std(member_draws / total_draws, axis=-1) if divisible and draws is not None
                else np.full(len(members), np.nan))
         for j, i in enumerate(members):
             shares[levels[i].level] = float(rotations[j] / total) if divisible else None

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import platform
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -127,7 +128,7 @@ def software_versions() -> dict[str, str]:
             "opencv": cv2.__version__, "pydicom": pydicom.__version__}
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class PatientInput:
     """Where one patient's inputs are: from a patient folder or a cohort manifest row.
 
@@ -166,6 +167,11 @@ def read_patient_metadata(folder: Path) -> dict[str, Any]:
     return read_json(path) if path.exists() else {}
 
 
+def _shared(value: Any) -> Any:
+    """A short text as its interned copy (every patient's 'group', 'control'... then share one string)."""
+    return sys.intern(value) if type(value) is str and len(value) <= 64 else value
+
+
 def patient_input_from_folder(folder: str | Path, extra_metadata: dict[str, Any] | None = None,
                               extra_source: str | Path | None = None) -> PatientInput:
     """Locate a patient folder's landmark file(s), radiographs and patient.json (the README's Input).
@@ -187,6 +193,8 @@ def patient_input_from_folder(folder: str | Path, extra_metadata: dict[str, Any]
     notes = tuple(f"'{key}' differs between patient.json and {source_name}; patient.json is used"
                   for key in own if key in metadata and metadata_text(own[key]) != metadata_text(metadata[key]))
     metadata.update(own)
+    # a cohort repeats the same keys (and groups, sexes...) in every patient: one copy of each
+    metadata = {_shared(key): _shared(value) for key, value in metadata.items()}
     json_path = folder / "patient.json"
     # where mm_per_pixel came from, for messages: patient.json wins, else the participants table
     if "mm_per_pixel" in own or extra_source is None or "mm_per_pixel" not in metadata:

@@ -92,19 +92,18 @@ def perturbed_vertebrae(vertebrae: dict[str, np.ndarray], sigma: dict[str, float
     """
     bank = _standard_normals(seed, draws, vertebrae[VIEWS[0]].shape)
     n_vertebrae = vertebrae[VIEWS[0]].shape[0]
-    axes = np.empty((2, len(VIEWS), n_vertebrae, 2))  # (frame axis, view, vertebra, image coordinate) x sigma
     corners_all = np.stack([vertebrae[v] for v in VIEWS])  # (views, V, 4, 2)
-    for view_index, view in enumerate(VIEWS):
-        corners = vertebrae[view]
-        with np.errstate(invalid="ignore"), warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            centroids = np.nanmean(corners, axis=-2)
-            above = np.concatenate([np.full((1, 2), np.nan), centroids[:-1]])  # orients a superior-only frame
-            frame = vertebra_frame(corners, above_centroid=above)
-        # a vertebra without a frame (a missing corner) gets its noise along the image axes
-        defined = np.all(np.isfinite(frame.x_axis) & np.isfinite(frame.y_axis), axis=-1)[:, None]
-        axes[0, view_index] = np.where(defined, frame.x_axis, np.array([1.0, 0.0])) * sigma[view]  # (V, 2)
-        axes[1, view_index] = np.where(defined, frame.y_axis, np.array([0.0, 1.0])) * sigma[view]
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():  # both views in one call
+        warnings.simplefilter("ignore", RuntimeWarning)
+        centroids = np.nanmean(corners_all, axis=-2)  # (views, V, 2)
+        above = np.concatenate([np.full((len(VIEWS), 1, 2), np.nan), centroids[:, :-1]], axis=1)
+        frame = vertebra_frame(corners_all.reshape(-1, 4, 2), above_centroid=above.reshape(-1, 2))
+    # a vertebra without a frame (a missing corner) gets its noise along the image axes
+    x_axis, y_axis = frame.x_axis.reshape(len(VIEWS), n_vertebrae, 2), frame.y_axis.reshape(len(VIEWS), n_vertebrae, 2)
+    defined = np.all(np.isfinite(x_axis) & np.isfinite(y_axis), axis=-1)[..., None]
+    scale = np.array([sigma[v] for v in VIEWS])[:, None, None]
+    axes = np.stack([np.where(defined, x_axis, np.array([1.0, 0.0])) * scale,
+                     np.where(defined, y_axis, np.array([0.0, 1.0])) * scale])  # (frame axis, view, V, coordinate)
     along_x, along_y = bank  # (4, views, V, draws) standard normals along each vertebra's axes
     moved_all = np.empty((4, 2, len(VIEWS), n_vertebrae, draws))
     for coordinate in range(2):
@@ -149,11 +148,11 @@ def level_uncertainty(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,
     upper_index, lower_index = np.asarray(upper_index), np.asarray(lower_index)
     parts = _components(perturbed)
     # (4, 2, views, L, draws), contiguous: every coordinate below is one contiguous block
-    upper = np.take(parts, upper_index, axis=3)
+    upper = _vertebrae_of(parts, upper_index)
     # noise keeps a missing corner missing and a present one present: the first draw tells for all
     if not np.isfinite(upper[..., 0]).all():
         return _level_uncertainty_general(perturbed, upper_index, lower_index)
-    lower = np.take(parts, lower_index, axis=3)
+    lower = _vertebrae_of(parts, lower_index)
     with np.errstate(invalid="ignore", divide="ignore"):
         rotation, scale, translation, fcr_x, fcr_y = _measure_draws(upper, lower)  # (L, draws)
     major, minor, angle, _ = robust_covariance_ellipse_xy(fcr_x, fcr_y)
@@ -168,6 +167,13 @@ def level_uncertainty(perturbed: dict[str, np.ndarray], upper_index: np.ndarray,
     )
 
 
+def _vertebrae_of(parts: np.ndarray, index: np.ndarray) -> np.ndarray:
+    """``parts[:, :, :, index]``: a view when the vertebrae are consecutive (the usual spine), else a copy."""
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return parts[:, :, :, index[0]:index[0] + len(index)]
+    return np.take(parts, index, axis=3)
+
+
 def _norm(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     """sqrt(x^2 + y^2): several times faster than np.hypot, and exact enough for coordinates far from
     overflow (mm or px)."""
@@ -176,11 +182,12 @@ def _norm(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return np.sqrt(out, out=out)
 
 
-def _frame_components(lower: np.ndarray, above: tuple[np.ndarray, np.ndarray]):
+def _frame_components(lower: np.ndarray, above: tuple[np.ndarray, np.ndarray], axes_only: bool = False):
     """The frame of each lower vertebra ``(4, 2, ..., draws)``: origin, x axis, y axis, h, d, each (..., draws).
 
     As :func:`~fcr_clinic.analysis.frames.vertebra_frame`; superior-only vertebrae (NaN inferior
     corners, the same in every draw) are recomputed column by column with the endplate frame.
+    ``axes_only``: origin, h and d are None (the film angles need the axes alone).
     """
     (asx, asy), (psx, psy), (pix, piy), (aix, aiy) = lower  # each (..., draws)
     xx, xy = (asx + aix) - (psx + pix), (asy + aiy) - (psy + piy)
@@ -189,9 +196,11 @@ def _frame_components(lower: np.ndarray, above: tuple[np.ndarray, np.ndarray]):
     xy /= norm
     cx, cy = (asx + psx) - (aix + pix), (asy + psy) - (aiy + piy)  # towards cranial
     side = np.where(xx * cy - xy * cx < 0, -1.0, 1.0)
-    ox, oy = (asx + psx + pix + aix) / 4, (asy + psy + piy + aiy) / 4
-    h = (_norm(asx - aix, asy - aiy) + _norm(psx - pix, psy - piy)) / 2
-    d = (_norm(asx - psx, asy - psy) + _norm(aix - pix, aiy - piy)) / 2
+    ox = oy = h = d = None
+    if not axes_only:
+        ox, oy = (asx + psx + pix + aix) / 4, (asy + psy + piy + aiy) / 4
+        h = (_norm(asx - aix, asy - aiy) + _norm(psx - pix, psy - piy)) / 2
+        d = (_norm(asx - psx, asy - psy) + _norm(aix - pix, aiy - piy)) / 2
     partial = np.isnan(pix[..., 0]) & np.isnan(piy[..., 0]) & np.isnan(aix[..., 0]) & np.isnan(aiy[..., 0])
     if partial.any():
         ax_, ay_, px_, py_ = asx[partial], asy[partial], psx[partial], psy[partial]
@@ -201,9 +210,10 @@ def _frame_components(lower: np.ndarray, above: tuple[np.ndarray, np.ndarray]):
         tx, ty = above[0][partial] - mx, above[1][partial] - my
         xx[partial], xy[partial] = ux, uy
         side[partial] = np.where(ux * ty - uy * tx < 0, -1.0, 1.0)
-        ox[partial], oy[partial] = mx, my
-        h[partial] = length
-        d[partial] = length
+        if not axes_only:
+            ox[partial], oy[partial] = mx, my
+            h[partial] = length
+            d[partial] = length
     return ox, oy, xx, xy, -xy * side, xx * side, h, d
 
 
@@ -284,7 +294,8 @@ def lordosis_draws(perturbed: dict[str, np.ndarray], cranial: int, caudal: int, 
                                 centroid(perturbed[v][:, above])) for v in VIEWS}
     top = parts[..., 2, :]
     with np.errstate(invalid="ignore", divide="ignore"):
-        _, _, xx, xy, yx, yy, _, _ = _frame_components(parts[..., 1, :], (_mean4(top[:, 0]), _mean4(top[:, 1])))
+        _, _, xx, xy, yx, yy, _, _ = _frame_components(parts[..., 1, :], (_mean4(top[:, 0]), _mean4(top[:, 1])),
+                                                       axes_only=True)
     front, back = (AS, PS) if endplate == "superior" else (AI, PI)
     ax, ay = parts[front, 0, :, 1] - parts[back, 0, :, 1], parts[front, 1, :, 1] - parts[back, 1, :, 1]
     bx, by = parts[front, 0, :, 0] - parts[back, 0, :, 0], parts[front, 1, :, 0] - parts[back, 1, :, 0]

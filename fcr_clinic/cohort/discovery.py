@@ -46,7 +46,7 @@ def patient_id_problem(pid: str) -> str | None:
     return None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class CohortEntry:
     """One patient to process: its input, or the problem that stops it from being read."""
 

@@ -22,13 +22,15 @@ import shutil
 import sys
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
-from typing import Any, Callable, Iterable, Iterator
+from typing import Any, Callable, Iterable, Iterator, Sequence
 
 from fcr_clinic import __version__
 from fcr_clinic.analysis.levels import LEVEL_COLUMNS, AnalysisSettings
 from fcr_clinic.analysis.patient import PatientInput, PatientResult
 from fcr_clinic.cohort.discovery import COHORT_OUTPUT_NAMES, Cohort, patient_id_problem
+from fcr_clinic.cohort.rows import LevelStore, column, concatenate
 from fcr_clinic.errors import FcrClinicError, InputError, OptionalDependencyError, Problem, UsageError
 from fcr_clinic.files import metadata_text, raw_cells, safe_cell, sha256_of, to_jsonable, write_table
 from fcr_clinic.imaging.load import DEFAULT_MAX_IMAGE_PIXELS, image_pixel_limit
@@ -71,26 +73,29 @@ class RunOptions:
     max_image_pixels: int | None = DEFAULT_MAX_IMAGE_PIXELS
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, slots=True)
 class PatientOutcome:
-    """What one patient produced: level rows, or the errors that stopped it."""
+    """What one patient produced: level rows, or the errors that stopped it.
+
+    ``rows`` is a list of dicts, or (in a cohort run's parent) the same rows kept by column
+    (:class:`fcr_clinic.cohort.rows.LevelRows`)."""
 
     patient_id: str
-    rows: list[dict] = field(default_factory=list)
+    rows: Sequence[dict] = field(default_factory=list)
     metadata: dict[str, Any] = field(default_factory=dict)
-    errors: list[tuple[str, str]] = field(default_factory=list)  # (file, message): stopped the patient
-    warnings: list[str] = field(default_factory=list)
-    unprocessed_files: list[tuple[str, str]] = field(default_factory=list)  # (file, message): e.g. a bad image
+    errors: Sequence[tuple[str, str]] = field(default_factory=list)  # (file, message): stopped the patient
+    warnings: Sequence[str] = field(default_factory=list)
+    unprocessed_files: Sequence[tuple[str, str]] = field(default_factory=list)  # (file, message): e.g. a bad image
 
     @property
     def processed(self) -> bool:
         """True when at least one level has numbers."""
-        return not self.errors and any(row["status"] != "failed" for row in self.rows)
+        return not self.errors and any(status != "failed" for status in column(self.rows, "status"))
 
     def to_dict(self) -> dict:
         """JSON form (kept in the patient's manifest, so that a resumed run can use it as it was; the metadata
         as pairs, because their order is the order of the table columns)."""
-        return to_jsonable({"patient_id": self.patient_id, "rows": self.rows, "metadata": list(self.metadata.items()),
+        return to_jsonable({"patient_id": self.patient_id, "rows": list(self.rows), "metadata": list(self.metadata.items()),
                             "errors": self.errors, "warnings": self.warnings,
                             "unprocessed_files": self.unprocessed_files})
 
@@ -109,15 +114,16 @@ class CohortResult:
     files: list[Path]
     n_resumed: int = 0
 
-    @property
-    def rows(self) -> list[dict]:
-        return [row for outcome in self.outcomes for row in outcome.rows]
+    @cached_property
+    def rows(self) -> Sequence[dict]:
+        """Every level row, patient after patient (by column when the outcomes keep them so)."""
+        return concatenate([outcome.rows for outcome in self.outcomes])
 
     @property
     def errors(self) -> list[dict]:
         """errors.csv rows: every patient or file that could not be processed."""
         return [{"patient_id": o.patient_id, "file": f, "message": m}
-                for o in self.outcomes for f, m in o.errors + o.unprocessed_files]
+                for o in self.outcomes for f, m in [*o.errors, *o.unprocessed_files]]
 
     @property
     def n_processed(self) -> int:
@@ -414,7 +420,7 @@ def _refuse_foreign_outputs(out: Path) -> None:
 def _outcome_line(outcome: PatientOutcome) -> str:
     if outcome.errors:
         return f"{outcome.patient_id} failed: {outcome.errors[0][0]}: {outcome.errors[0][1]}"
-    statuses = [row["status"] for row in outcome.rows]
+    statuses = column(outcome.rows, "status")
     return (f"{outcome.patient_id} done: {len(statuses)} levels ({statuses.count('ok')} ok, "
             f"{statuses.count('unreliable')} unreliable, {statuses.count('failed')} failed)")
 
@@ -484,12 +490,18 @@ def _run_patients_then_tables(cohort: Cohort, out: Path, options: RunOptions, su
         if entry.problem is not None:
             log.write(f"{entry.patient_id} failed: {entry.problem.problems[0]}")
     by_id: dict[str, PatientOutcome] = {}
+    store = LevelStore()  # the parent keeps every level row by column: a cohort's memory grows by ~2 kB a patient
+
+    def kept(outcome: PatientOutcome) -> PatientOutcome:  # lists as tuples: an empty one costs nothing
+        return replace(outcome, rows=store.append(outcome.rows), errors=tuple(outcome.errors),
+                       warnings=tuple(outcome.warnings), unprocessed_files=tuple(outcome.unprocessed_files))
+
     pending = []
     software = software_record()
     for patient in patients:
         previous = resumable_outcome(patient, out, options, software) if options.resume else None
         if previous is not None:
-            by_id[patient.patient_id] = previous
+            by_id[patient.patient_id] = kept(previous)
             log.write(f"{patient.patient_id} skipped: outputs complete, inputs and settings unchanged")
         else:
             pending.append(patient)
@@ -497,7 +509,7 @@ def _run_patients_then_tables(cohort: Cohort, out: Path, options: RunOptions, su
         log.write(f"{len(pending)} patients to process with {worker_count(options.jobs, len(pending))} "
                   f"process(es) ({options.jobs or 'all'} requested)")
     for outcome in _progress(engine(pending, out, options, log), len(pending), options.progress):
-        by_id[outcome.patient_id] = outcome
+        by_id[outcome.patient_id] = kept(outcome)
         log.write(_outcome_line(outcome))
     outcomes = []
     for entry in cohort.entries:
@@ -573,14 +585,16 @@ def _write_patients_table(path: Path, outcomes: list[PatientOutcome]) -> Path:
     """patients.csv: one row per patient, computed columns first, then the metadata (a metadata key that
     repeats a computed column's name is written as ``meta_<key>``; patient_id itself is the folder's)."""
     names = metadata_columns(outcomes, PATIENT_COLUMNS)
-    rows = []
-    for o in outcomes:
-        statuses = [r["status"] for r in o.rows]
-        rows.append({**{names[k]: metadata_text(v) for k, v in o.metadata.items() if k in names},
-                     "patient_id": o.patient_id, "processed": o.processed, "n_levels": len(o.rows),
-                     "n_ok": statuses.count("ok"), "n_unreliable": statuses.count("unreliable"),
-                     "n_failed": statuses.count("failed"), "n_warnings": len(o.warnings)})
-    return write_table(path, rows, [*PATIENT_COLUMNS, *names.values()])
+
+    def rows() -> Iterator[dict]:  # streamed, as levels.csv
+        for o in outcomes:
+            statuses = column(o.rows, "status")
+            yield {**{names[k]: metadata_text(v) for k, v in o.metadata.items() if k in names},
+                   "patient_id": o.patient_id, "processed": o.processed, "n_levels": len(o.rows),
+                   "n_ok": statuses.count("ok"), "n_unreliable": statuses.count("unreliable"),
+                   "n_failed": statuses.count("failed"), "n_warnings": len(o.warnings)}
+
+    return write_table(path, rows(), [*PATIENT_COLUMNS, *names.values()])
 
 
 # ----------------------------------------------------------------------------- one patient, as analyze does

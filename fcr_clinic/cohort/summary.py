@@ -28,9 +28,11 @@ import itertools
 from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Sequence
 
 import numpy as np
 
+from fcr_clinic.cohort.rows import column, numbers, take
 from fcr_clinic.cohort.participants import PARTICIPANT_SUMMARY_COLUMNS, participants_summary
 from fcr_clinic.cohort.statistics import (MAX_PERMUTATION_POINTS, adjust_pvalues, cliffs_delta, describe, hedges_g,
                                           hotelling, mann_whitney, mean_ellipse, welch)
@@ -143,19 +145,6 @@ def _selected(rows: list[dict], measure: Measure, row_set: str) -> list[dict]:
     return [r for r in rows if _status(r, measure) != "failed"]
 
 
-def _frames(rows: list[dict]) -> list[str]:
-    """The reference frames among ``rows``, body first (none: [''])."""
-    found = {r.get("reference_frame") for r in rows if r.get("reference_frame")}
-    ordered = [f for f in FRAMES if f in found] + sorted(found - set(FRAMES))
-    return ordered or [""]
-
-
-def _in_frame(rows: list[dict], measure: Measure, frame: str) -> list[dict]:
-    if not measure.by_frame:
-        return rows
-    return [r for r in rows if (r.get("reference_frame") or "") == frame]
-
-
 def _number(value) -> float:
     """row_value as a float, NaN for None (the values of one column of many rows, parsed once)."""
     if type(value) is float:  # the usual case: a number straight from the analysis
@@ -171,8 +160,8 @@ class _Cell:
         self.index, self.positions = index, positions
 
     @property
-    def rows(self) -> list[dict]:
-        return [self.index.all_rows[i] for i in self.positions]
+    def rows(self) -> Sequence[dict]:
+        return take(self.index.all_rows, self.positions)
 
     def __len__(self) -> int:
         return len(self.positions)
@@ -195,51 +184,70 @@ class _Cell:
 
 
 class _Index:
-    """Rows by level and by group, for the tables' loops; each column parsed once for the whole cohort."""
+    """Rows by level and by group, for the tables' loops; each column parsed once for the whole cohort
+    (from the columns themselves when the rows are kept by column: no row is built)."""
 
-    def __init__(self, rows: list[dict], groups: dict[str, str]):
+    def __init__(self, rows: Sequence[dict], groups: dict[str, str]):
         self.all_rows = rows
-        self.levels = sorted({r["level"] for r in rows}, key=level_key)
-        positions: dict[tuple[str, str], list[int]] = {}
-        for i, row in enumerate(rows):
-            positions.setdefault((ALL, row["level"]), []).append(i)
-            group = groups.get(row["patient_id"])
-            if group is not None:
-                positions.setdefault((group, row["level"]), []).append(i)
-        self._positions = {key: np.array(value, dtype=np.intp) for key, value in positions.items()}
+        levels = np.array(column(rows, "level"), dtype=object)
+        self.levels = sorted(set(levels.tolist()), key=level_key)
+        row_groups = np.array([groups.get(p) for p in column(rows, "patient_id")], dtype=object)
+        names = sorted(set(groups.values()))
+        self._positions: dict[tuple[str, str], np.ndarray] = {}
+        for level in self.levels:  # index arrays, not lists of ints: a 10,000-patient cohort has 50,000 rows
+            at = np.flatnonzero(levels == level)
+            self._positions[(ALL, level)] = at
+            for name in names:
+                mine = at[row_groups[at] == name]
+                if mine.size:
+                    self._positions[(name, level)] = mine
         self._values: dict[str, np.ndarray] = {}
         self._status: dict[str, np.ndarray] = {}
         self._frame: np.ndarray | None = None
         self._frames: dict[str, list[str]] = {}
 
-    def rows(self, group: str, level: str) -> list[dict]:
-        return [self.all_rows[i] for i in self._positions.get((group, level), ())]
+    def positions(self, group: str, level: str) -> np.ndarray:
+        return self._positions.get((group, level), np.empty(0, dtype=np.intp))
+
+    def rows(self, group: str, level: str) -> Sequence[dict]:
+        return take(self.all_rows, self.positions(group, level))
+
+    def frame_column(self) -> np.ndarray:
+        if self._frame is None:
+            self._frame = np.array([f or "" for f in column(self.all_rows, "reference_frame")], dtype=object)
+        return self._frame
 
     def frames(self, measure: Measure, level: str) -> list[str]:
         if not measure.by_frame:
             return [""]
         if level not in self._frames:
-            self._frames[level] = _frames(self.rows(ALL, level))
+            found = set(self.frame_column()[self.positions(ALL, level)].tolist()) - {""}
+            self._frames[level] = [f for f in FRAMES if f in found] + sorted(found - set(FRAMES)) or [""]
         return self._frames[level]
 
-    def column_values(self, column: str) -> np.ndarray:
-        if column not in self._values:
-            self._values[column] = np.array([_number(r.get(column)) for r in self.all_rows], dtype=float)
-        return self._values[column]
+    def column_values(self, name: str) -> np.ndarray:
+        if name not in self._values:
+            self._values[name] = numbers(self.all_rows, name, _number)
+        return self._values[name]
 
-    def column_status(self, column: str) -> np.ndarray:
-        if column not in self._status:
-            self._status[column] = np.array([r.get(column) or "failed" for r in self.all_rows], dtype=object)
-        return self._status[column]
+    def column_status(self, name: str) -> np.ndarray:
+        if name not in self._status:
+            self._status[name] = np.array([s or "failed" for s in column(self.all_rows, name)], dtype=object)
+        return self._status[name]
 
     def cell(self, group: str, level: str, measure: Measure, frame: str) -> _Cell:
         """The rows of a group at a level (and, for a measure stratified by frame, in that frame)."""
-        positions = self._positions.get((group, level), np.empty(0, dtype=np.intp))
+        positions = self.positions(group, level)
         if measure.by_frame:
-            if self._frame is None:
-                self._frame = np.array([r.get("reference_frame") or "" for r in self.all_rows], dtype=object)
-            positions = positions[self._frame[positions] == frame]
+            positions = positions[self.frame_column()[positions] == frame]
         return _Cell(self, positions)
+
+    def points(self, cell: _Cell) -> np.ndarray:
+        """As :func:`_points`: (n, 2) FCRs of the cell's rows whose FCR status is ok, in row order."""
+        ok = cell.positions[cell.statuses(_FCR) == "ok"]
+        x, y = self.column_values("fcr_x")[ok], self.column_values("fcr_y")[ok]
+        finite = ~(np.isnan(x) | np.isnan(y))
+        return np.stack([x[finite], y[finite]], axis=-1).reshape(-1, 2)
 
 
 def _counts(rows: list[dict], measure: Measure) -> dict:
@@ -259,8 +267,7 @@ def summarise_rows(rows: list[dict], groups: dict[str, str], measures: tuple[Mea
     table = []
     for group in [ALL, *_group_names(groups)]:
         for level in index.levels:
-            level_rows = index.rows(group, level)
-            if not level_rows:
+            if not len(index.positions(group, level)):
                 continue
             for measure in measures:
                 for frame in index.frames(measure, level):
@@ -334,11 +341,11 @@ def _apply_families(table: list[dict], columns: tuple[str, ...]) -> None:
         size = sum(any(e.get(c) is not None for c in columns) for e in members)
         for entry in members:
             entry["family_size"] = size
-        for column in columns:
+        for name in columns:
             for method in ("holm", "bh"):
-                adjusted = adjust_pvalues([e.get(column) for e in members], method)
+                adjusted = adjust_pvalues([e.get(name) for e in members], method)
                 for entry, p in zip(members, adjusted):
-                    entry[f"{column}_{method}"] = p
+                    entry[f"{name}_{method}"] = p
 
 
 def compare_groups(rows: list[dict], groups: dict[str, str], measures: tuple[Measure, ...] = MEASURES,
@@ -381,12 +388,6 @@ def compare_groups(rows: list[dict], groups: dict[str, str], measures: tuple[Mea
 _FCR = next(m for m in MEASURES if m.column == "fcr_x")
 
 
-def _points(rows: list[dict]) -> np.ndarray:
-    """(n, 2) FCRs (units of the frame) of the rows whose FCR status is ok."""
-    points = [(row_value(r, "fcr_x"), row_value(r, "fcr_y")) for r in rows if _status(r, _FCR) == "ok"]
-    return np.array([p for p in points if None not in p], dtype=float).reshape(-1, 2)
-
-
 def fcr_locations(rows: list[dict], groups: dict[str, str]) -> list[dict]:
     """fcr_location.csv rows: per group (and 'all'), level and frame, the mean FCR and its 95 % ellipse."""
     index = _Index(rows, groups)
@@ -394,10 +395,10 @@ def fcr_locations(rows: list[dict], groups: dict[str, str]) -> list[dict]:
     for group in [ALL, *_group_names(groups)]:
         for level in index.levels:
             for frame in index.frames(_FCR, level):
-                mine = _in_frame(index.rows(group, level), _FCR, frame)
-                if not mine or not frame:
+                mine = index.cell(group, level, _FCR, frame)
+                if not len(mine) or not frame:
                     continue
-                e = mean_ellipse(_points(mine))
+                e = mean_ellipse(index.points(mine))
                 table.append({"group": group, "level": level, "reference_frame": frame, "unit": _FCR.unit_in(frame),
                               "n": e.n, "mean_x": e.mean_x, "mean_y": e.mean_y, "sd_x": e.sd_x, "sd_y": e.sd_y,
                               "correlation": e.correlation, "ellipse95_major": e.major, "ellipse95_minor": e.minor,
@@ -416,8 +417,8 @@ def compare_fcr(rows: list[dict], groups: dict[str, str]) -> list[dict]:
     for a, b in itertools.combinations(_group_names(groups), 2):
         for level in index.levels:
             for frame in index.frames(_FCR, level):
-                x_rows, y_rows = (_in_frame(index.rows(g, level), _FCR, frame) for g in (a, b))
-                pa, pb = _points(x_rows), _points(y_rows)
+                x_cell, y_cell = (index.cell(g, level, _FCR, frame) for g in (a, b))
+                pa, pb = index.points(x_cell), index.points(y_cell)
                 entry = {"level": level, "reference_frame": frame, "unit": _FCR.unit_in(frame), "group_a": a,
                          "group_b": b, "n_a": len(pa), "n_b": len(pb),
                          "family": f"{a} vs {b}: FCR location at every level and reference frame", "reason": ""}
@@ -427,8 +428,8 @@ def compare_fcr(rows: list[dict], groups: dict[str, str]) -> list[dict]:
                 if len(pa) and len(pb):
                     entry["difference_x"] = entry["mean_x_a"] - entry["mean_x_b"]
                     entry["difference_y"] = entry["mean_y_a"] - entry["mean_y_b"]
-                short = [_shortfall(r, _FCR, "ok", g, level, frame)
-                         for r, g, n in ((x_rows, a, len(pa)), (y_rows, b, len(pb))) if n < 2]
+                short = [_shortfall(c.rows, _FCR, "ok", g, level, frame)
+                         for c, g, n in ((x_cell, a, len(pa)), (y_cell, b, len(pb))) if n < 2]
                 if short:
                     entry["reason"] = "; ".join(short)
                 else:

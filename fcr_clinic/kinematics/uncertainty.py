@@ -121,9 +121,10 @@ def _quantile_of_first(values: np.ndarray, k: int, q: float) -> np.ndarray:
         return np.full(values.shape[:-1], np.nan)
     position = q * (k - 1)
     low = math.floor(position)
-    high = min(low + 1, k - 1)
-    ordered = np.partition(values, [low, high] if high > low else low, axis=-1)
-    below, above = ordered[..., low], ordered[..., high]
+    ordered = np.partition(values, low, axis=-1)
+    below = ordered[..., low]
+    # the next order statistic is the smallest value after the partition point (one selection, not two)
+    above = ordered[..., low + 1:].min(axis=-1) if low + 1 < k else below
     with np.errstate(invalid="ignore"):
         return below + (position - low) * (above - below)
 

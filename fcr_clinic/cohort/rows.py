@@ -1,0 +1,241 @@
+"""Level rows of a whole cohort, stored by column: what the runner keeps of every patient.
+
+A cohort of 10,000 patients has 50,000 level rows of 37 columns.  As dicts they cost about 2 kB a
+row (the dict, and a float or string object per cell, strings repeated in every row); stored here,
+a number costs its 8 bytes and a text a 4-byte code into the column's vocabulary (each distinct
+text kept once), about 300 bytes a row.  The rows come back as the very dicts that went in (same
+keys in the same order, same values and types): :class:`LevelRows` is a sequence of them, built
+on access, and it gives whole columns without building any row (:meth:`LevelRows.values`,
+:meth:`LevelRows.numbers`), which is how the cohort statistics read them.
+"""
+
+from __future__ import annotations
+
+from array import array
+from collections.abc import Sequence
+from typing import Any, Callable, Iterable, Iterator
+
+import numpy as np
+
+_MISSING = object()  # a key the row does not have
+
+
+class _Column:
+    """One column: numbers (``type(value) is float``) in a float array; any other value as a code into
+    the vocabulary (code 0 says "the number in ``floats``").  ``floats`` exists once a number came,
+    ``codes`` once anything else did; each is as long as the column."""
+
+    __slots__ = ("floats", "codes", "vocabulary", "lookup")
+
+    def __init__(self, length: int):
+        self.floats: array | None = None
+        self.codes: array | None = None
+        self.vocabulary: list[Any] = [None]  # entry 0 is never read: it stands for "a number"
+        self.lookup: dict[tuple, int] = {}
+        self._pad(length)
+
+    def _pad(self, length: int) -> None:
+        # a column that appears after some rows: those rows lack the key
+        if length:
+            self.codes = array("I", [self._code(_MISSING)]) * length
+
+    def _code(self, value) -> int:
+        try:
+            key = (type(value), value)
+            code = self.lookup.get(key)
+        except TypeError:  # unhashable (a list?): kept as it is, once per row
+            self.vocabulary.append(value)
+            return len(self.vocabulary) - 1
+        if code is None:
+            code = self.lookup[key] = len(self.vocabulary)
+            self.vocabulary.append(value)
+        return code
+
+    def append(self, value, length: int) -> None:
+        """Add ``value`` as row ``length`` (the column's current length)."""
+        if type(value) is float:
+            if self.floats is None:
+                self.floats = array("d", bytes(8 * length))
+            self.floats.append(value)
+            if self.codes is not None:
+                self.codes.append(0)
+            return
+        if self.codes is None:
+            self.codes = array("I", bytes(4 * length))  # the rows so far were numbers
+        self.codes.append(self._code(value))
+        if self.floats is not None:
+            self.floats.append(0.0)
+
+    def value(self, row: int):
+        if self.codes is None:
+            return self.floats[row]
+        code = self.codes[row]
+        return self.floats[row] if code == 0 else self.vocabulary[code]
+
+
+def _index(positions: range | np.ndarray):
+    """Positions as a numpy index: a range as the slice it is (a view, no index array)."""
+    if isinstance(positions, range):
+        return slice(positions.start, positions.stop, positions.step)
+    return positions
+
+
+class LevelStore:
+    """Append-only columnar store of level rows (dicts); :meth:`append` returns the rows as a
+    :class:`LevelRows`."""
+
+    def __init__(self) -> None:
+        self._columns: dict[str, _Column] = {}
+        self._keys = array("I")  # per row: its key order, an index into _key_orders
+        self._key_orders: list[tuple[str, ...]] = []
+        self._key_order_index: dict[tuple[str, ...], int] = {}
+
+    def __len__(self) -> int:
+        return len(self._keys)
+
+    def append(self, rows: Iterable[dict]) -> "LevelRows":
+        """Store ``rows`` and return them (as a sequence built on access)."""
+        start = len(self)
+        for row in rows:
+            keys = tuple(row)
+            order = self._key_order_index.get(keys)
+            if order is None:
+                order = self._key_order_index[keys] = len(self._key_orders)
+                self._key_orders.append(keys)
+                for key in keys:
+                    if key not in self._columns:
+                        self._columns[key] = _Column(len(self))
+            length = len(self)
+            for key, column in self._columns.items():
+                column.append(row.get(key, _MISSING), length)
+            self._keys.append(order)
+        return LevelRows(self, range(start, len(self)))  # a range costs 48 bytes, an index array ~180
+
+    def row(self, position: int) -> dict:
+        keys = self._key_orders[self._keys[position]]
+        columns = self._columns
+        return {key: columns[key].value(position) for key in keys}
+
+    def values(self, name: str, positions: range | np.ndarray) -> list:
+        """The values of column ``name`` at ``positions`` (None where a row lacks the key)."""
+        column = self._columns.get(name)
+        if column is None:
+            return [None] * len(positions)
+        if column.codes is None:
+            return np.frombuffer(column.floats, dtype=float)[_index(positions)].tolist()
+        vocabulary = np.empty(len(column.vocabulary), dtype=object)
+        for code, value in enumerate(column.vocabulary):  # one by one: a list value stays one object
+            vocabulary[code] = None if value is _MISSING else value
+        vocabulary[0] = None
+        codes = np.frombuffer(column.codes, dtype=np.uint32)[_index(positions)]
+        out = vocabulary[codes]
+        if column.floats is not None:
+            numbers = codes == 0
+            out[numbers] = np.frombuffer(column.floats, dtype=float)[_index(positions)][numbers]
+        return out.tolist()
+
+    def numbers(self, name: str, positions: range | np.ndarray, parse: Callable[[Any], float]) -> np.ndarray:
+        """Column ``name`` at ``positions`` as floats: ``parse(value)`` of each value, computed once per
+        distinct non-number value (a missing key is None)."""
+        column = self._columns.get(name)
+        if column is None:
+            return np.full(len(positions), parse(None), dtype=float)
+        floats = np.frombuffer(column.floats, dtype=float)[_index(positions)] if column.floats is not None else None
+        if floats is not None:  # numbers go through parse too, but only the few that are not finite
+            floats = floats.copy()
+            odd = ~np.isfinite(floats)
+            if odd.any():
+                floats[odd] = [parse(v) for v in floats[odd].tolist()]
+        if column.codes is None:
+            return floats
+        table = np.array([parse(None if v is _MISSING else v) for v in column.vocabulary], dtype=float)
+        codes = np.frombuffer(column.codes, dtype=np.uint32)[_index(positions)]
+        out = table[codes]
+        if floats is not None:
+            numbers = codes == 0
+            out[numbers] = floats[numbers]
+        return out
+
+
+class LevelRows(Sequence):
+    """Some rows of a :class:`LevelStore`, in order: a sequence of dicts built on access.
+
+    ``positions``: the rows' positions in the store, a ``range`` (the rows of one patient) or an
+    integer array."""
+
+    __slots__ = ("positions", "store")
+
+    def __init__(self, store: LevelStore, positions: range | np.ndarray):
+        self.store, self.positions = store, positions
+
+    def __len__(self) -> int:
+        return len(self.positions)
+
+    def __getitem__(self, index):
+        if isinstance(index, slice):
+            return LevelRows(self.store, self.positions[index])
+        return self.store.row(int(self.positions[index]))
+
+    def __iter__(self) -> Iterator[dict]:
+        row = self.store.row
+        positions = self.positions
+        for position in positions if isinstance(positions, range) else positions.tolist():
+            yield row(position)
+
+    def __eq__(self, other) -> bool:
+        if isinstance(other, (LevelRows, list, tuple)):
+            return len(self) == len(other) and all(a == b for a, b in zip(self, other))
+        return NotImplemented
+
+    def __repr__(self) -> str:
+        return f"LevelRows({len(self)} rows)"
+
+    def __reduce__(self):  # pickled (sent to a process, a Dask worker) as the plain list it stands for
+        return list, (list(self),)
+
+    def take(self, indices) -> "LevelRows":
+        """The rows at ``indices`` (positions within these rows), as LevelRows."""
+        return LevelRows(self.store, np.asarray(self.positions)[np.asarray(indices, dtype=np.intp)])
+
+    def values(self, name: str) -> list:
+        """Column ``name`` of these rows (None where a row lacks it)."""
+        return self.store.values(name, self.positions)
+
+    def numbers(self, name: str, parse: Callable[[Any], float]) -> np.ndarray:
+        """Column ``name`` of these rows as floats, ``parse`` applied to the values (see LevelStore.numbers)."""
+        return self.store.numbers(name, self.positions, parse)
+
+
+def concatenate(parts: Sequence[Sequence[dict]]) -> Sequence[dict]:
+    """The rows of ``parts`` one after another: a :class:`LevelRows` when they all come from one store
+    (no row is built), else a list."""
+    stores = {id(p.store) for p in parts if isinstance(p, LevelRows)}
+    if len(stores) == 1 and all(isinstance(p, LevelRows) or not len(p) for p in parts):
+        store = next(p.store for p in parts if isinstance(p, LevelRows))
+        positions = [p.positions for p in parts if isinstance(p, LevelRows)]
+        if all(isinstance(p, range) for p in positions) and all(
+                a.stop == b.start for a, b in zip(positions, positions[1:])):
+            return LevelRows(store, range(positions[0].start, positions[-1].stop))  # one run of the store
+        return LevelRows(store, np.concatenate([np.asarray(p, dtype=np.intp) for p in positions]))
+    return [row for part in parts for row in part]
+
+
+def column(rows: Sequence[dict], name: str) -> list:
+    """Column ``name`` of ``rows`` (a list of dicts or :class:`LevelRows`); None where a row lacks it."""
+    if isinstance(rows, LevelRows):
+        return rows.values(name)
+    return [row.get(name) for row in rows]
+
+
+def numbers(rows: Sequence[dict], name: str, parse: Callable[[Any], float]) -> np.ndarray:
+    """Column ``name`` of ``rows`` as floats, ``parse`` applied to every value (None where a row lacks it)."""
+    if isinstance(rows, LevelRows):
+        return rows.numbers(name, parse)
+    return np.array([parse(row.get(name)) for row in rows], dtype=float)
+
+
+def take(rows: Sequence[dict], indices) -> Sequence[dict]:
+    """The rows at ``indices``, in that order (LevelRows stay LevelRows)."""
+    if isinstance(rows, LevelRows):
+        return rows.take(indices)
+    return [rows[i] for i in indices]

@@ -1,0 +1,91 @@
+"""The columnar store of a cohort's level rows gives back exactly the rows that went in."""
+
+from __future__ import annotations
+
+import math
+import pickle
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from fcr_clinic.cohort.rows import LevelRows, LevelStore, column, concatenate, numbers, take
+from fcr_clinic.cohort.summary import _number
+
+KEYS = ("patient_id", "level", "rotation_deg", "status", "flags", "message", "n")
+values = st.one_of(
+    st.none(), st.booleans(), st.integers(-5, 5), st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from(["ok", "failed", "", "L4-L5", "1.5"]), st.text(max_size=5),
+    st.lists(st.integers(0, 3), max_size=2),
+)
+rows_strategy = st.lists(
+    st.lists(st.tuples(st.sampled_from(KEYS), values), max_size=len(KEYS)).map(dict), max_size=12)
+
+
+def same(a, b) -> bool:
+    """Equal, with the same type; NaN equals NaN and the sign of zero counts."""
+    if type(a) is not type(b):
+        return False
+    if isinstance(a, float):
+        return (math.isnan(a) and math.isnan(b)) or (a == b and math.copysign(1, a) == math.copysign(1, b))
+    return a == b
+
+
+def same_rows(got, expected) -> bool:
+    return len(got) == len(expected) and all(
+        list(g) == list(e) and all(same(g[k], e[k]) for k in e) for g, e in zip(got, expected))
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.lists(rows_strategy, min_size=1, max_size=4))
+def test_rows_come_back_as_they_went_in(patients):
+    store = LevelStore()
+    kept = [store.append(rows) for rows in patients]
+    for rows, view in zip(patients, kept):
+        assert isinstance(view, LevelRows)
+        assert same_rows(list(view), rows)
+        assert same_rows([view[i] for i in range(len(view))], rows)
+        for key in KEYS:
+            assert all(same(g, e.get(key)) for g, e in zip(view.values(key), rows))
+            parsed = view.numbers(key, _number)
+            expected = np.array([_number(r.get(key)) for r in rows], dtype=float)
+            np.testing.assert_array_equal(parsed, expected)
+    everything = [row for rows in patients for row in rows]
+    joined = concatenate(kept)
+    assert isinstance(joined, LevelRows)
+    assert same_rows(list(joined), everything)
+    order = list(range(len(everything)))[::-1]
+    assert same_rows(list(take(joined, order)), [everything[i] for i in order])
+    assert same_rows(pickle.loads(pickle.dumps(joined)), everything)
+
+
+def test_helpers_take_plain_lists_too():
+    rows = [{"status": "ok", "x": 1.5}, {"status": "failed"}]
+    assert column(rows, "status") == ["ok", "failed"]
+    assert column(rows, "x") == [1.5, None]
+    np.testing.assert_array_equal(numbers(rows, "x", _number), [1.5, np.nan])
+    assert take(rows, [1]) == [{"status": "failed"}]
+    assert concatenate([rows, rows]) == rows + rows
+
+
+def test_a_column_that_appears_late_is_missing_from_earlier_rows():
+    store = LevelStore()
+    first = store.append([{"a": 1.0}, {"a": 2.0}])
+    second = store.append([{"b": "x", "a": 3.0}])
+    assert list(first) == [{"a": 1.0}, {"a": 2.0}]
+    assert list(second) == [{"b": "x", "a": 3.0}]
+    assert concatenate([first, second]).values("b") == [None, None, "x"]
+
+
+def test_rows_cost_a_fraction_of_dicts():
+    """Fifty thousand realistic rows in the store: its arrays hold about 8 bytes per number and 4 per text."""
+    store = LevelStore()
+    rng = np.random.default_rng(1)
+    for p in range(2000):
+        store.append([{"patient_id": f"P{p:05d}", "level": level, "rotation_deg": float(rng.normal()),
+                       "status": "ok", "message": f"rotation {rng.normal():.1f} below 5" if level == "L1-L2" else ""}
+                      for level in ("L1-L2", "L2-L3", "L3-L4", "L4-L5", "L5-S1")])
+    arrays = sum(c.floats.itemsize * len(c.floats) if c.floats is not None else 0 for c in store._columns.values())
+    arrays += sum(c.codes.itemsize * len(c.codes) if c.codes is not None else 0 for c in store._columns.values())
+    assert arrays == 10_000 * (8 + 4 + 4 + 4 + 4)  # one float column, four text columns
+    assert len(store._columns["status"].vocabulary) == 2  # every "ok" kept once
