@@ -68,6 +68,16 @@ def test_helpers_take_plain_lists_too():
     assert concatenate([rows, rows]) == rows + rows
 
 
+def test_rows_beyond_a_chunk_and_columns_that_change_kind():
+    store = LevelStore()
+    rows = [{"x": float(i), "y": i if i % 3 else None, "z": "a" if i < 5000 else 1.5} for i in range(9000)]
+    kept = store.append(rows[:4000])
+    more = store.append(rows[4000:])
+    assert list(concatenate([kept, more])) == rows
+    assert more.values("z")[:1000] == ["a"] * 1000
+    np.testing.assert_array_equal(concatenate([kept, more]).numbers("x", _number), np.arange(9000.0))
+
+
 def test_a_column_that_appears_late_is_missing_from_earlier_rows():
     store = LevelStore()
     first = store.append([{"a": 1.0}, {"a": 2.0}])
@@ -85,7 +95,8 @@ def test_rows_cost_a_fraction_of_dicts():
         store.append([{"patient_id": f"P{p:05d}", "level": level, "rotation_deg": float(rng.normal()),
                        "status": "ok", "message": f"rotation {rng.normal():.1f} below 5" if level == "L1-L2" else ""}
                       for level in ("L1-L2", "L2-L3", "L3-L4", "L4-L5", "L5-S1")])
-    arrays = sum(c.floats.itemsize * len(c.floats) if c.floats is not None else 0 for c in store._columns.values())
-    arrays += sum(c.codes.itemsize * len(c.codes) if c.codes is not None else 0 for c in store._columns.values())
-    assert arrays == 10_000 * (8 + 4 + 4 + 4 + 4)  # one float column, four text columns
+    arrays = sum(chunk.itemsize * len(chunk) for c in store._columns.values()
+                 for chunks in (c.floats, c.codes) if chunks is not None for chunk in chunks)
+    slots = -(-10_000 // 4096) * 4096  # whole chunks
+    assert arrays == slots * (8 + 4 + 4 + 4 + 4)  # one float column, four text columns
     assert len(store._columns["status"].vocabulary) == 2  # every "ok" kept once

@@ -1,11 +1,15 @@
 """Every class of bad landmark input: a message naming file, line and problem; strict vs lenient."""
 
+import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from fcr_clinic.analysis.levels import AnalysisSettings
 from fcr_clinic.analysis.patient import analyze_patient
 from fcr_clinic.cli import main
 from fcr_clinic.errors import InputError
+from fcr_clinic.landmarks.validation import is_simple_quadrilateral
 from spine_builder import build_spine, write_patient
 
 LENIENT = AnalysisSettings(lenient=True)
@@ -186,3 +190,29 @@ def test_bad_threshold_is_a_usage_error(tmp_path, spine):
     folder = write_patient(tmp_path / "p", *spine)
     assert main(["analyze", str(folder), "--min-rotation", "-1"]) == 2
     assert main(["analyze", str(folder), "--min-rotation", "five"]) == 2
+
+
+def _simple_quadrilateral_reference(corners: np.ndarray) -> bool:
+    """The check written on numpy arrays, as it first was: the Python-float version must agree."""
+    def orient(a, b, c):
+        return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+
+    def crosses(p1, p2, q1, q2):
+        o1, o2, o3, o4 = orient(p1, p2, q1), orient(p1, p2, q2), orient(q1, q2, p1), orient(q1, q2, p2)
+        return bool(o1 != o2 and o3 != o4) or (o1 == o2 == o3 == o4 == 0)
+
+    a, b, c, d = corners
+    twice_area = 0.5 * np.sum(corners[:, 0] * np.roll(corners[:, 1], -1) - np.roll(corners[:, 0], -1) * corners[:, 1])
+    if abs(twice_area) <= 1e-9 * max(float(np.ptp(corners)), 1.0) ** 2:
+        return False
+    return not (crosses(a, b, c, d) or crosses(b, c, d, a))
+
+
+@settings(max_examples=500, deadline=None)
+@given(st.lists(st.integers(-3, 3), min_size=8, max_size=8), st.floats(0.1, 100), st.booleans())
+def test_simple_quadrilateral_agrees_with_the_numpy_form(grid, scale, nan):
+    """Corners on a small grid (collinear, touching and crossing cases are common there)."""
+    corners = np.array(grid, dtype=float).reshape(4, 2) * scale
+    if nan:
+        corners[1, 0] = np.nan
+    assert is_simple_quadrilateral(corners) == _simple_quadrilateral_reference(corners)

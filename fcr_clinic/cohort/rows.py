@@ -20,28 +20,34 @@ import numpy as np
 _MISSING = object()  # a key the row does not have
 
 
-class _Column:
-    """One column: numbers (``type(value) is float``) in a float array; any other value as a code into
-    the vocabulary (code 0 says "the number in ``floats``").  ``floats`` exists once a number came,
-    ``codes`` once anything else did; each is as long as the column."""
+#: Values per chunk of a column (chunks are allocated whole: no array is ever grown and moved, which
+#: would leave holes in the heap as the cohort runs).
+_CHUNK_SHIFT = 12
+_CHUNK = 1 << _CHUNK_SHIFT
+_CHUNK_MASK = _CHUNK - 1
 
-    __slots__ = ("floats", "codes", "vocabulary", "lookup")
+
+class _Column:
+    """One column: numbers (``type(value) is float``) in float chunks; any other value as a code into
+    the vocabulary (code 0 says "the number in ``floats``").  ``floats`` exists once a number came,
+    ``codes`` once anything else did; both cover every row of the column."""
+
+    __slots__ = ("codes", "floats", "lookup", "vocabulary")
 
     def __init__(self, length: int):
-        self.floats: array | None = None
-        self.codes: array | None = None
+        self.floats: list[array] | None = None
+        self.codes: list[array] | None = None
         self.vocabulary: list[Any] = [None]  # entry 0 is never read: it stands for "a number"
-        self.lookup: dict[tuple, int] = {}
-        self._pad(length)
-
-    def _pad(self, length: int) -> None:
-        # a column that appears after some rows: those rows lack the key
-        if length:
-            self.codes = array("I", [self._code(_MISSING)]) * length
+        self.lookup: dict[Any, int] = {}  # text -> code; other values by (type, value)
+        if length:  # a column that appears after some rows: those rows lack the key
+            self.codes = _chunks("I", length)
+            missing = self._code(_MISSING)
+            for chunk in self.codes:
+                chunk[:] = array("I", [missing]) * _CHUNK
 
     def _code(self, value) -> int:
         try:
-            key = (type(value), value)
+            key = value if type(value) is str else (type(value), value)
             code = self.lookup.get(key)
         except TypeError:  # unhashable (a list?): kept as it is, once per row
             self.vocabulary.append(value)
@@ -53,24 +59,43 @@ class _Column:
 
     def append(self, value, length: int) -> None:
         """Add ``value`` as row ``length`` (the column's current length)."""
+        chunk, offset = length >> _CHUNK_SHIFT, length & _CHUNK_MASK
         if type(value) is float:
             if self.floats is None:
-                self.floats = array("d", bytes(8 * length))
-            self.floats.append(value)
+                self.floats = _chunks("d", length)
+            _ensure(self.floats, chunk, "d")[offset] = value
             if self.codes is not None:
-                self.codes.append(0)
+                _ensure(self.codes, chunk, "I")[offset] = 0
             return
         if self.codes is None:
-            self.codes = array("I", bytes(4 * length))  # the rows so far were numbers
-        self.codes.append(self._code(value))
+            self.codes = _chunks("I", length)  # zeros: the rows so far were numbers
+        _ensure(self.codes, chunk, "I")[offset] = self._code(value)
         if self.floats is not None:
-            self.floats.append(0.0)
+            _ensure(self.floats, chunk, "d")
 
     def value(self, row: int):
+        chunk, offset = row >> _CHUNK_SHIFT, row & _CHUNK_MASK
         if self.codes is None:
-            return self.floats[row]
-        code = self.codes[row]
-        return self.floats[row] if code == 0 else self.vocabulary[code]
+            return self.floats[chunk][offset]
+        code = self.codes[chunk][offset]
+        return self.floats[chunk][offset] if code == 0 else self.vocabulary[code]
+
+
+def _chunks(typecode: str, length: int) -> list[array]:
+    """Zero-filled chunks covering rows ``0 .. length`` (the chunk of row ``length`` included)."""
+    return [array(typecode, bytes(array(typecode).itemsize * _CHUNK)) for _ in range((length >> _CHUNK_SHIFT) + 1)]
+
+
+def _ensure(chunks: list[array], chunk: int, typecode: str) -> array:
+    """The chunk of index ``chunk``, allocated (zeros) when it is the next one."""
+    if chunk == len(chunks):
+        chunks.append(array(typecode, bytes(array(typecode).itemsize * _CHUNK)))
+    return chunks[chunk]
+
+
+def _joined(chunks: list[array], dtype, length: int) -> np.ndarray:
+    """The first ``length`` values of a chunked column as one array (a copy)."""
+    return np.concatenate([np.frombuffer(c, dtype=dtype) for c in chunks])[:length]
 
 
 def _index(positions: range | np.ndarray):
@@ -122,16 +147,16 @@ class LevelStore:
         if column is None:
             return [None] * len(positions)
         if column.codes is None:
-            return np.frombuffer(column.floats, dtype=float)[_index(positions)].tolist()
+            return _joined(column.floats, float, len(self))[_index(positions)].tolist()
         vocabulary = np.empty(len(column.vocabulary), dtype=object)
         for code, value in enumerate(column.vocabulary):  # one by one: a list value stays one object
             vocabulary[code] = None if value is _MISSING else value
         vocabulary[0] = None
-        codes = np.frombuffer(column.codes, dtype=np.uint32)[_index(positions)]
+        codes = _joined(column.codes, np.uint32, len(self))[_index(positions)]
         out = vocabulary[codes]
         if column.floats is not None:
             numbers = codes == 0
-            out[numbers] = np.frombuffer(column.floats, dtype=float)[_index(positions)][numbers]
+            out[numbers] = _joined(column.floats, float, len(self))[_index(positions)][numbers]
         return out.tolist()
 
     def numbers(self, name: str, positions: range | np.ndarray, parse: Callable[[Any], float]) -> np.ndarray:
@@ -140,7 +165,7 @@ class LevelStore:
         column = self._columns.get(name)
         if column is None:
             return np.full(len(positions), parse(None), dtype=float)
-        floats = np.frombuffer(column.floats, dtype=float)[_index(positions)] if column.floats is not None else None
+        floats = _joined(column.floats, float, len(self))[_index(positions)] if column.floats is not None else None
         if floats is not None:  # numbers go through parse too, but only the few that are not finite
             floats = floats.copy()
             odd = ~np.isfinite(floats)
@@ -149,7 +174,7 @@ class LevelStore:
         if column.codes is None:
             return floats
         table = np.array([parse(None if v is _MISSING else v) for v in column.vocabulary], dtype=float)
-        codes = np.frombuffer(column.codes, dtype=np.uint32)[_index(positions)]
+        codes = _joined(column.codes, np.uint32, len(self))[_index(positions)]
         out = table[codes]
         if floats is not None:
             numbers = codes == 0

@@ -244,7 +244,9 @@ def analyse_and_commit(patient: PatientInput, out_dir: str | Path, options: RunO
             outcome = _patient_outcome(result, _write_patient(result, staging, options))
             info = {"run": run, "patient_id": patient.patient_id, "settings": settings_record(options),
                     "software": software_record(), "inputs": inputs, "outcome": outcome.to_dict()}
-            written = commit_folder(staging / patient.patient_id, target, "patient", info)
+            # while its files move the manifest names the run only: an incomplete one is never resumed from
+            written = commit_folder(staging / patient.patient_id, target, "patient", info,
+                                    pending_info={"run": run, "patient_id": patient.patient_id})
         finally:
             shutil.rmtree(staging, ignore_errors=True)
     if step is not None:
@@ -417,6 +419,13 @@ def _refuse_foreign_outputs(out: Path) -> None:
                                 "another --out")
 
 
+def _same_metadata(a: dict, b: dict) -> bool:
+    """The same keys in the same order, with values of the same type written the same way (the tables
+    then cannot tell the two apart)."""
+    return list(a) == list(b) and all(a[k] is b[k] or (type(a[k]) is type(b[k]) and
+                                                       metadata_text(a[k]) == metadata_text(b[k])) for k in a)
+
+
 def _outcome_line(outcome: PatientOutcome) -> str:
     if outcome.errors:
         return f"{outcome.patient_id} failed: {outcome.errors[0][0]}: {outcome.errors[0][1]}"
@@ -492,8 +501,12 @@ def _run_patients_then_tables(cohort: Cohort, out: Path, options: RunOptions, su
     by_id: dict[str, PatientOutcome] = {}
     store = LevelStore()  # the parent keeps every level row by column: a cohort's memory grows by ~2 kB a patient
 
+    inputs = {p.patient_id: p for p in patients}
+
     def kept(outcome: PatientOutcome) -> PatientOutcome:  # lists as tuples: an empty one costs nothing
-        return replace(outcome, rows=store.append(outcome.rows), errors=tuple(outcome.errors),
+        given = inputs[outcome.patient_id].metadata
+        metadata = given if _same_metadata(outcome.metadata, given) else outcome.metadata  # one dict, not two
+        return replace(outcome, rows=store.append(outcome.rows), metadata=metadata, errors=tuple(outcome.errors),
                        warnings=tuple(outcome.warnings), unprocessed_files=tuple(outcome.unprocessed_files))
 
     pending = []

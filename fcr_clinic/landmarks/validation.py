@@ -10,6 +10,7 @@ checks hold for any image rotation and either facing direction.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -47,22 +48,42 @@ class ValidationReport:
     missing_views: tuple[str, ...] = ()
 
 
+def _sign(value: float) -> int:
+    return (value > 0) - (value < 0)
+
+
 def _segments_intersect(p1, p2, q1, q2) -> bool:
-    """Proper or touching intersection of closed segments p1p2 and q1q2."""
+    """Proper or touching intersection of closed segments p1p2 and q1q2 (points as (x, y) floats)."""
     def orient(a, b, c):
-        return np.sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
+        return _sign((b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]))
 
     o1, o2, o3, o4 = orient(p1, p2, q1), orient(p1, p2, q2), orient(q1, q2, p1), orient(q1, q2, p2)
-    return bool(o1 != o2 and o3 != o4) or (o1 == o2 == o3 == o4 == 0)
+    return (o1 != o2 and o3 != o4) or (o1 == o2 == o3 == o4 == 0)
 
 
 def is_simple_quadrilateral(corners: np.ndarray) -> bool:
-    """True if AS-PS-PI-AI-AS is a simple (non-self-intersecting, non-degenerate) polygon."""
-    a, b, c, d = corners
-    twice_area = 0.5 * np.sum(corners[:, 0] * np.roll(corners[:, 1], -1) - np.roll(corners[:, 0], -1) * corners[:, 1])
-    if abs(twice_area) <= 1e-9 * max(float(np.ptp(corners)), 1.0) ** 2:
+    """True if AS-PS-PI-AI-AS is a simple (non-self-intersecting, non-degenerate) polygon.
+
+    On the eight numbers as Python floats: this runs for every vertebra of every film, and numpy's
+    per-call cost on 4 x 2 arrays was most of a patient's validation."""
+    points = np.asarray(corners, dtype=float).tolist()
+    values = [v for point in points for v in point]
+    if not all(math.isfinite(v) for v in values):
+        return False
+    a, b, c, d = points
+    twice_area = 0.0
+    for (x0, y0), (x1, y1) in zip(points, points[1:] + points[:1]):
+        twice_area += x0 * y1 - x1 * y0
+    twice_area *= 0.5
+    if abs(twice_area) <= 1e-9 * max(max(values) - min(values), 1.0) ** 2:
         return False
     return not (_segments_intersect(a, b, c, d) or _segments_intersect(b, c, d, a))
+
+
+def _units(v: np.ndarray) -> np.ndarray:
+    """Rows of ``v`` (V, 2) scaled to unit length (a zero row stays zero)."""
+    norm = np.sqrt(np.einsum("ij,ij->i", v, v))[:, None]
+    return np.divide(v, norm, out=v.copy(), where=norm > 0)
 
 
 def _unit(v: np.ndarray) -> np.ndarray:
@@ -137,9 +158,10 @@ def _check_directions(landmarks: Landmarks, view: str, complete: dict[str, np.nd
     names = list(complete)
     if len(names) < 2:
         return
-    anterior = np.array([_unit((c[AS] + c[AI]) / 2 - (c[PS] + c[PI]) / 2) for c in complete.values()])
-    cranial = np.array([_unit((c[AS] + c[PS]) / 2 - (c[AI] + c[PI]) / 2) for c in complete.values()])
-    centroids = np.array([c.mean(axis=0) for c in complete.values()])
+    stacked = np.stack(list(complete.values()))  # (V, 4, 2): every vertebra of the view at once
+    anterior = _units((stacked[:, AS] + stacked[:, AI]) / 2 - (stacked[:, PS] + stacked[:, PI]) / 2)
+    cranial = _units((stacked[:, AS] + stacked[:, PS]) / 2 - (stacked[:, AI] + stacked[:, PI]) / 2)
+    centroids = stacked.mean(axis=1)
     spine_up = _unit(centroids[0] - centroids[-1])  # names run cranial -> caudal
     # The sign of anterior x cranial (handedness) is one per film: a mirrored vertebra has A/P swapped.
     handed = np.sign(anterior[:, 0] * cranial[:, 1] - anterior[:, 1] * cranial[:, 0])[:, None]

@@ -169,12 +169,14 @@ def remove_stagings(parent: Path) -> None:
 
 
 def commit_folder(staged: Path, target: Path, kind: str, info: Mapping[str, Any],
-                  keep: Iterable[str] = ()) -> list[Path]:
+                  keep: Iterable[str] = (), pending_info: Mapping[str, Any] | None = None) -> list[Path]:
     """Move every file of ``staged`` into ``target`` and record them in ``target``'s manifest.
 
     Files of the previous manifest that are not written again are removed, except the names in ``keep``
     (kept as fcr_clinic's, e.g. an appended run.log).  Raises OutputFolderError, before anything moves,
     when ``target`` holds another kind of run or a file that is not fcr_clinic's would be replaced.
+    ``pending_info``: what the manifest records while the files move (default ``info``; a patient's
+    manifest is used only when complete, so it can record less meanwhile).
 
     Returns the paths written, in the staging folder's name order.
     """
@@ -191,7 +193,7 @@ def commit_folder(staged: Path, target: Path, kind: str, info: Mapping[str, Any]
                                     "move it away or write into another folder")
     # the new names are ours from now on, whatever happens next
     write_manifest(target, Manifest(kind, "writing", {n: PENDING for n in sorted(ours | set(names) | keep)},
-                                    dict(info)))
+                                    dict(info if pending_info is None else pending_info)))
     for name in names:
         os.replace(staged / name, target / name)
     for name in sorted(ours - set(names) - keep):
