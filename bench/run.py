@@ -312,8 +312,10 @@ def worker_uncertainty(params: dict) -> dict:
 
 
 def _levels_digest(out: Path) -> str:
-    table = out / "levels.csv"
-    return hashlib.sha256(table.read_bytes()).hexdigest() if table.exists() else ""
+    from fcr_clinic.files import sha256_of
+
+    table = out / "levels.csv"  # hashed in chunks: reading 12 MB at once would count in the peak memory
+    return sha256_of(table) if table.exists() else ""
 
 
 def worker_cohort(params: dict) -> dict:

@@ -339,8 +339,11 @@ def _umask() -> int:
 
 def _atomic_write_bytes(path: Path, data: bytes | Iterable[bytes]) -> None:
     """``data`` (bytes, or an iterable of chunks written one after the other) into ``path`` atomically."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f"{TEMPORARY_PREFIX}{path.name}.", dir=path.parent)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f"{TEMPORARY_PREFIX}{path.name}.", dir=path.parent)
+    except FileNotFoundError:  # the folder first (only then: a patient writes a dozen files into one folder)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(prefix=f"{TEMPORARY_PREFIX}{path.name}.", dir=path.parent)
     os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs are ordinary shared files
     try:
         with os.fdopen(fd, "wb") as handle:
@@ -521,16 +524,31 @@ JSON_LAYOUT_DEPTH = 3
 _compact = json.JSONEncoder(sort_keys=True, allow_nan=False, separators=(", ", ": "))
 
 
+_quoted = json.encoder.encode_basestring_ascii  # the C function the encoder quotes text with (ensure_ascii)
+
+
 def _json_text(value: Any, depth: int, indent: str) -> str:
     """Indented JSON down to JSON_LAYOUT_DEPTH, then the C encoder's one-line text.
 
     (``json.dumps(indent=...)`` runs the pure-Python encoder over every value: a patient's result.json
-    took 8 ms that way, about the time of its whole analysis.)"""
+    took 8 ms that way, about the time of its whole analysis.)  Plain values are written as the
+    encoder writes them, without a call into it each."""
+    kind = type(value)
+    if kind is str:
+        return _quoted(value)
+    if kind is float:  # finite: to_jsonable made NaN and inf null
+        return float.__repr__(value)
+    if value is None:
+        return "null"
+    if kind is bool:
+        return "true" if value else "false"
+    if kind is int:
+        return int.__repr__(value)
     if depth >= JSON_LAYOUT_DEPTH or not isinstance(value, (dict, list)) or not value:
         return _compact.encode(value)
     inner = indent + "  "
     if isinstance(value, dict):
-        items = [f"{inner}{json.dumps(key)}: {_json_text(value[key], depth + 1, inner)}" for key in sorted(value)]
+        items = [f"{inner}{_quoted(key)}: {_json_text(value[key], depth + 1, inner)}" for key in sorted(value)]
         return "{\n" + ",\n".join(items) + "\n" + indent + "}"
     items = [inner + _json_text(item, depth + 1, inner) for item in value]
     return "[\n" + ",\n".join(items) + "\n" + indent + "]"

@@ -11,7 +11,7 @@ totals; :func:`compute_levels` returns only the levels.
 from __future__ import annotations
 
 import warnings
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import dataclass, field, fields
 from typing import Mapping
 
 import numpy as np
@@ -129,7 +129,8 @@ class AnalysisSettings:
         return {view: float(self.landmark_sd_mm) for view in VIEWS} if calibrated else None
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        # every field is a number, a flag or None: no deep copy needed (asdict's costs more than a level's JSON)
+        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 @dataclass(frozen=True)
@@ -249,7 +250,9 @@ class RegionTotals:
     lordosis_between: str
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        # as asdict: the dicts copied (one level deep is all they have), without its recursion
+        return {f.name: (dict(v) if isinstance(v := getattr(self, f.name), dict) else
+                         list(v) if isinstance(v, list) else v) for f in fields(self)}
 
 
 @dataclass(frozen=True)
