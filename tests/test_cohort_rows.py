@@ -100,3 +100,21 @@ def test_rows_cost_a_fraction_of_dicts():
     slots = -(-10_000 // 4096) * 4096  # whole chunks
     assert arrays == slots * (8 + 4 + 4 + 4 + 4)  # one float column, four text columns
     assert len(store._columns["status"].vocabulary) == 2  # every "ok" kept once
+
+
+def test_a_cohort_run_keeps_the_rows_of_every_patient_as_they_were(tmp_path):
+    """End to end: the parent's rows (by column) are the rows each patient's analysis gave, in cohort order."""
+    from fcr_clinic.analysis.levels import AnalysisSettings
+    from fcr_clinic.analysis.patient import analyze_patient
+    from fcr_clinic.cohort import RunOptions, discover_cohort, run_cohort
+    from fcr_clinic.phantom import write_cohort
+
+    source = write_cohort(tmp_path / "cohort", 3, 7)
+    settings = AnalysisSettings(uncertainty_draws=200)
+    result = run_cohort(discover_cohort(source), tmp_path / "out",
+                        RunOptions(settings=settings, write_reports=False, progress=False))
+    assert isinstance(result.rows, LevelRows)
+    expected = [row for folder in sorted(p for p in source.iterdir() if p.is_dir())
+                for row in analyze_patient(folder, settings).rows()]
+    assert same_rows(list(result.rows), expected)
+    assert all(isinstance(o.rows, LevelRows) for o in result.outcomes)

@@ -211,3 +211,30 @@ def test_a_second_run_into_a_locked_folder_is_refused(cohort, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "another fcr_clinic run is writing to this folder (another test run, pid" in err
     assert not (out / "levels.csv").exists()
+
+
+def test_a_commit_interrupted_after_its_pending_manifest_is_redone_on_resume(cohort, reference, tmp_path,
+                                                                              monkeypatch):
+    """The manifest written before a patient's files move names the run only and says "writing": a run that
+    stops there (here: the move fails) leaves a folder that --resume processes again, to the exact tables."""
+    import fcr_clinic.runs.ownership as ownership
+    from fcr_clinic.runs.ownership import read_manifest
+
+    out = tmp_path / "out"
+    real_replace = os.replace
+    victim = sorted(p.name for p in cohort.iterdir() if p.is_dir())[2]
+
+    def failing_replace(src, dst, *args, **kwargs):
+        if Path(dst) == out / victim / "levels.csv":  # the commit's move, not the staging write
+            raise KeyboardInterrupt  # stands for the process being stopped mid-commit
+        return real_replace(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(ownership.os, "replace", failing_replace)
+    assert main(["cohort", str(cohort), "--out", str(out), *OPTIONS]) != 0  # "interrupted"
+    manifest = read_manifest(out / victim)
+    assert manifest.state == "writing" and manifest.info == {"run": "cohort", "patient_id": victim}
+    monkeypatch.setattr(ownership.os, "replace", real_replace)
+    assert main(["cohort", str(cohort), "--out", str(out), *OPTIONS, "--resume"]) == 0
+    assert read_manifest(out / victim).complete
+    assert f"{victim} started" in log_text(out).split("run started")[-1]  # processed again, not skipped
+    assert tables(out) == reference

@@ -503,9 +503,10 @@ def _run_patients_then_tables(cohort: Cohort, out: Path, options: RunOptions, su
 
     inputs = {p.patient_id: p for p in patients}
 
-    def kept(outcome: PatientOutcome) -> PatientOutcome:  # lists as tuples: an empty one costs nothing
-        given = inputs[outcome.patient_id].metadata
-        metadata = given if _same_metadata(outcome.metadata, given) else outcome.metadata  # one dict, not two
+    def kept(outcome: PatientOutcome) -> PatientOutcome:
+        # lists as tuples (an empty one costs nothing), the metadata dict of the input when it is the same
+        given = inputs[outcome.patient_id].metadata if outcome.patient_id in inputs else None
+        metadata = given if given is not None and _same_metadata(outcome.metadata, given) else outcome.metadata
         return replace(outcome, rows=store.append(outcome.rows), metadata=metadata, errors=tuple(outcome.errors),
                        warnings=tuple(outcome.warnings), unprocessed_files=tuple(outcome.unprocessed_files))
 
