@@ -118,3 +118,16 @@ def test_a_cohort_run_keeps_the_rows_of_every_patient_as_they_were(tmp_path):
                 for row in analyze_patient(folder, settings).rows()]
     assert same_rows(list(result.rows), expected)
     assert all(isinstance(o.rows, LevelRows) for o in result.outcomes)
+
+
+def test_every_view_of_the_rows_agrees_with_building_them_one_by_one():
+    """Blocks, slices with a step, index arrays and small sets: the same rows as store.row gives."""
+    store = LevelStore()
+    rows = [{"i": float(i), "s": f"t{i % 7}", "n": None if i % 5 else i} for i in range(10_000)]
+    kept = store.append(rows)
+    assert list(kept) == rows
+    assert list(kept[::3]) == rows[::3]
+    assert list(kept[5:40]) == rows[5:40]
+    pick = [9999, 0, 4096, 4095, 17]
+    assert list(take(kept, pick)) == [rows[i] for i in pick]
+    assert kept[::-7].values("s") == [r["s"] for r in rows[::-7]]

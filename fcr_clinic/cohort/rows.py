@@ -25,6 +25,10 @@ _MISSING = object()  # a key the row does not have
 _CHUNK_SHIFT = 12
 _CHUNK = 1 << _CHUNK_SHIFT
 _CHUNK_MASK = _CHUNK - 1
+#: Up to this many rows a column is read value by value (cheaper than gathering arrays).
+_FEW = 32
+#: Rows built at a time when many are iterated (their values are held as objects meanwhile).
+_ROW_BLOCK = 1024
 
 
 class _Column:
@@ -93,16 +97,18 @@ def _ensure(chunks: list[array], chunk: int, typecode: str) -> array:
     return chunks[chunk]
 
 
-def _joined(chunks: list[array], dtype, length: int) -> np.ndarray:
-    """The first ``length`` values of a chunked column as one array (a copy)."""
-    return np.concatenate([np.frombuffer(c, dtype=dtype) for c in chunks])[:length]
+def _gather(chunks: list[array], dtype, positions: range | np.ndarray) -> np.ndarray:
+    """A chunked column's values at ``positions``; a range joins only the chunks it covers (a patient's
+    rows cost the same in a cohort of 100 or 100,000)."""
+    if isinstance(positions, range) and positions.step == 1:
+        if not len(positions):
+            return np.empty(0, dtype=dtype)
+        first, last = positions.start >> _CHUNK_SHIFT, (positions.stop - 1) >> _CHUNK_SHIFT
+        joined = np.concatenate([np.frombuffer(chunks[i], dtype=dtype) for i in range(first, last + 1)])
+        offset = first << _CHUNK_SHIFT
+        return joined[positions.start - offset:positions.stop - offset]
+    return np.concatenate([np.frombuffer(c, dtype=dtype) for c in chunks])[np.asarray(positions, dtype=np.intp)]
 
-
-def _index(positions: range | np.ndarray):
-    """Positions as a numpy index: a range as the slice it is (a view, no index array)."""
-    if isinstance(positions, range):
-        return slice(positions.start, positions.stop, positions.step)
-    return positions
 
 
 class LevelStore:
@@ -141,22 +147,35 @@ class LevelStore:
         columns = self._columns
         return {key: columns[key].value(position) for key in keys}
 
+    def rows_in_blocks(self, positions: range | np.ndarray) -> Iterator[dict]:
+        """The rows at ``positions``, built a block at a time from whole columns (as :meth:`row` builds one)."""
+        for start in range(0, len(positions), _ROW_BLOCK):
+            block = positions[start:start + _ROW_BLOCK]
+            columns = {name: self.values(name, block) for name in self._columns}
+            keys = np.frombuffer(self._keys, dtype=np.uint32)
+            orders = (keys[block.start:block.stop] if isinstance(block, range) and block.step == 1
+                      else keys[np.asarray(block, dtype=np.intp)])
+            for i, order in enumerate(orders.tolist()):
+                yield {key: columns[key][i] for key in self._key_orders[order]}
+
     def values(self, name: str, positions: range | np.ndarray) -> list:
         """The values of column ``name`` at ``positions`` (None where a row lacks the key)."""
         column = self._columns.get(name)
         if column is None:
             return [None] * len(positions)
+        if len(positions) <= _FEW:  # a patient's rows: one by one, never the whole column
+            return [None if (v := column.value(int(p))) is _MISSING else v for p in positions]
         if column.codes is None:
-            return _joined(column.floats, float, len(self))[_index(positions)].tolist()
+            return _gather(column.floats, float, positions).tolist()
         vocabulary = np.empty(len(column.vocabulary), dtype=object)
         for code, value in enumerate(column.vocabulary):  # one by one: a list value stays one object
             vocabulary[code] = None if value is _MISSING else value
         vocabulary[0] = None
-        codes = _joined(column.codes, np.uint32, len(self))[_index(positions)]
+        codes = _gather(column.codes, np.uint32, positions)
         out = vocabulary[codes]
         if column.floats is not None:
             numbers = codes == 0
-            out[numbers] = _joined(column.floats, float, len(self))[_index(positions)][numbers]
+            out[numbers] = _gather(column.floats, float, positions)[numbers]
         return out.tolist()
 
     def numbers(self, name: str, positions: range | np.ndarray, parse: Callable[[Any], float]) -> np.ndarray:
@@ -165,7 +184,9 @@ class LevelStore:
         column = self._columns.get(name)
         if column is None:
             return np.full(len(positions), parse(None), dtype=float)
-        floats = _joined(column.floats, float, len(self))[_index(positions)] if column.floats is not None else None
+        if len(positions) <= _FEW:
+            return np.array([parse(v) for v in self.values(name, positions)], dtype=float)
+        floats = _gather(column.floats, float, positions) if column.floats is not None else None
         if floats is not None:  # numbers go through parse too, but only the few that are not finite
             floats = floats.copy()
             odd = ~np.isfinite(floats)
@@ -174,7 +195,7 @@ class LevelStore:
         if column.codes is None:
             return floats
         table = np.array([parse(None if v is _MISSING else v) for v in column.vocabulary], dtype=float)
-        codes = _joined(column.codes, np.uint32, len(self))[_index(positions)]
+        codes = _gather(column.codes, np.uint32, positions)
         out = table[codes]
         if floats is not None:
             numbers = codes == 0
@@ -202,10 +223,13 @@ class LevelRows(Sequence):
         return self.store.row(int(self.positions[index]))
 
     def __iter__(self) -> Iterator[dict]:
-        row = self.store.row
         positions = self.positions
-        for position in positions if isinstance(positions, range) else positions.tolist():
-            yield row(position)
+        if len(positions) <= _FEW:
+            row = self.store.row
+            for position in positions if isinstance(positions, range) else positions.tolist():
+                yield row(position)
+            return
+        yield from self.store.rows_in_blocks(positions)
 
     def __eq__(self, other) -> bool:
         if isinstance(other, (LevelRows, list, tuple)):

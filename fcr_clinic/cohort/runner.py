@@ -17,6 +17,7 @@ is not processed again, so a killed run, resumed, ends with the tables an uninte
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import shutil
 import sys
@@ -587,10 +588,12 @@ def _write_levels_table(path: Path, outcomes: list[PatientOutcome]) -> Path:
     names = metadata_columns(outcomes, LEVEL_COLUMNS)
 
     def rows() -> Iterator[dict]:  # one row at a time: the table is streamed to the file, never held twice
-        for o in outcomes:
-            meta = {names[k]: metadata_text(v) for k, v in o.metadata.items() if k in names}
-            for row in o.rows:
-                yield {**row, **meta}
+        every = concatenate([o.rows for o in outcomes])  # kept by column: built a block at a time
+        metas = itertools.chain.from_iterable(
+            itertools.repeat({names[k]: metadata_text(v) for k, v in o.metadata.items() if k in names}, len(o.rows))
+            for o in outcomes)
+        for row, meta in zip(every, metas):
+            yield {**row, **meta}
 
     return write_table(path, rows(), [*LEVEL_COLUMNS, *names.values()])
 
