@@ -88,6 +88,8 @@ def test_within_sd_pools_items_and_skips_single_values():
 
 
 # ----------------------------------------------------------------------------- two groups
+# scipy (the reference here) warns of cancellation for nearly equal samples; ours says "no variation"
+@pytest.mark.filterwarnings("ignore:Precision loss occurred in moment calculation:RuntimeWarning")
 @settings(max_examples=40, deadline=None)
 @given(samples, samples)
 def test_welch_agrees_with_scipy_and_the_satterthwaite_df(x, y):
