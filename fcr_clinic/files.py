@@ -497,7 +497,7 @@ def _plain(value: Any) -> Any:
         return {(k if isinstance(k, str) else _json_key(k)): _plain(v) for k, v in value.items()}
     if kind is list or kind is tuple:
         return [_plain(v) for v in value]
-    if isinstance(value, str) or isinstance(value, (bool, int)):
+    if isinstance(value, (str, bool, int)):  # subclasses (an enum, a str subclass) as the exact types above
         return value
     if isinstance(value, float):
         return value if math.isfinite(value) else None

@@ -85,15 +85,19 @@ class _Column:
         return self.floats[chunk][offset] if code == 0 else self.vocabulary[code]
 
 
+def _zero_chunk(typecode: str) -> array:
+    return array(typecode, bytes(array(typecode).itemsize * _CHUNK))
+
+
 def _chunks(typecode: str, length: int) -> list[array]:
     """Zero-filled chunks covering rows ``0 .. length`` (the chunk of row ``length`` included)."""
-    return [array(typecode, bytes(array(typecode).itemsize * _CHUNK)) for _ in range((length >> _CHUNK_SHIFT) + 1)]
+    return [_zero_chunk(typecode) for _ in range((length >> _CHUNK_SHIFT) + 1)]
 
 
 def _ensure(chunks: list[array], chunk: int, typecode: str) -> array:
     """The chunk of index ``chunk``, allocated (zeros) when it is the next one."""
     if chunk == len(chunks):
-        chunks.append(array(typecode, bytes(array(typecode).itemsize * _CHUNK)))
+        chunks.append(_zero_chunk(typecode))
     return chunks[chunk]
 
 
@@ -109,6 +113,17 @@ def _gather(chunks: list[array], dtype, positions: range | np.ndarray) -> np.nda
         return joined[positions.start - offset:positions.stop - offset]
     return np.concatenate([np.frombuffer(c, dtype=dtype) for c in chunks])[np.asarray(positions, dtype=np.intp)]
 
+
+def _decoded(column: _Column, positions: range | np.ndarray, table: np.ndarray,
+             floats: np.ndarray | None) -> np.ndarray:
+    """``table[code]`` of each row at ``positions``, and ``floats`` (the rows' numbers) where the code says
+    "a number"."""
+    codes = _gather(column.codes, np.uint32, positions)
+    out = table[codes]
+    if floats is not None:
+        numbers = codes == 0
+        out[numbers] = floats[numbers]
+    return out
 
 
 class LevelStore:
@@ -149,13 +164,11 @@ class LevelStore:
 
     def rows_in_blocks(self, positions: range | np.ndarray) -> Iterator[dict]:
         """The rows at ``positions``, built a block at a time from whole columns (as :meth:`row` builds one)."""
+        keys = np.frombuffer(self._keys, dtype=np.uint32)
         for start in range(0, len(positions), _ROW_BLOCK):
             block = positions[start:start + _ROW_BLOCK]
             columns = {name: self.values(name, block) for name in self._columns}
-            keys = np.frombuffer(self._keys, dtype=np.uint32)
-            orders = (keys[block.start:block.stop] if isinstance(block, range) and block.step == 1
-                      else keys[np.asarray(block, dtype=np.intp)])
-            for i, order in enumerate(orders.tolist()):
+            for i, order in enumerate(keys[np.asarray(block, dtype=np.intp)].tolist()):
                 yield {key: columns[key][i] for key in self._key_orders[order]}
 
     def values(self, name: str, positions: range | np.ndarray) -> list:
@@ -165,22 +178,18 @@ class LevelStore:
             return [None] * len(positions)
         if len(positions) <= _FEW:  # a patient's rows: one by one, never the whole column
             return [None if (v := column.value(int(p))) is _MISSING else v for p in positions]
+        floats = _gather(column.floats, float, positions) if column.floats is not None else None
         if column.codes is None:
-            return _gather(column.floats, float, positions).tolist()
+            return floats.tolist()
         vocabulary = np.empty(len(column.vocabulary), dtype=object)
         for code, value in enumerate(column.vocabulary):  # one by one: a list value stays one object
             vocabulary[code] = None if value is _MISSING else value
-        vocabulary[0] = None
-        codes = _gather(column.codes, np.uint32, positions)
-        out = vocabulary[codes]
-        if column.floats is not None:
-            numbers = codes == 0
-            out[numbers] = _gather(column.floats, float, positions)[numbers]
-        return out.tolist()
+        return _decoded(column, positions, vocabulary, floats).tolist()
 
     def numbers(self, name: str, positions: range | np.ndarray, parse: Callable[[Any], float]) -> np.ndarray:
         """Column ``name`` at ``positions`` as floats: ``parse(value)`` of each value, computed once per
-        distinct non-number value (a missing key is None)."""
+        distinct non-number value (a missing key is None).  ``parse`` must return a finite number
+        unchanged: it is applied only to the numbers that are not finite."""
         column = self._columns.get(name)
         if column is None:
             return np.full(len(positions), parse(None), dtype=float)
@@ -195,12 +204,7 @@ class LevelStore:
         if column.codes is None:
             return floats
         table = np.array([parse(None if v is _MISSING else v) for v in column.vocabulary], dtype=float)
-        codes = _gather(column.codes, np.uint32, positions)
-        out = table[codes]
-        if floats is not None:
-            numbers = codes == 0
-            out[numbers] = floats[numbers]
-        return out
+        return _decoded(column, positions, table, floats)
 
 
 class LevelRows(Sequence):

@@ -192,7 +192,7 @@ class _Index:
         levels = np.array(column(rows, "level"), dtype=object)
         self.levels = sorted(set(levels.tolist()), key=level_key)
         row_groups = np.array([groups.get(p) for p in column(rows, "patient_id")], dtype=object)
-        names = sorted(set(groups.values()))
+        self.group_names = names = _group_names(groups)
         self._positions: dict[tuple[str, str], np.ndarray] = {}
         for level in self.levels:  # index arrays, not lists of ints: a 10,000-patient cohort has 50,000 rows
             at = np.flatnonzero(levels == level)
@@ -208,9 +208,6 @@ class _Index:
 
     def positions(self, group: str, level: str) -> np.ndarray:
         return self._positions.get((group, level), np.empty(0, dtype=np.intp))
-
-    def rows(self, group: str, level: str) -> Sequence[dict]:
-        return take(self.all_rows, self.positions(group, level))
 
     def frame_column(self) -> np.ndarray:
         if self._frame is None:
@@ -243,7 +240,7 @@ class _Index:
         return _Cell(self, positions)
 
     def points(self, cell: _Cell) -> np.ndarray:
-        """As :func:`_points`: (n, 2) FCRs of the cell's rows whose FCR status is ok, in row order."""
+        """(n, 2) FCRs (units of the frame) of the cell's rows whose FCR status is ok, in row order."""
         ok = cell.positions[cell.statuses(_FCR) == "ok"]
         x, y = self.column_values("fcr_x")[ok], self.column_values("fcr_y")[ok]
         finite = ~(np.isnan(x) | np.isnan(y))
@@ -263,9 +260,12 @@ def _group_names(groups: dict[str, str]) -> list[str]:
 # ----------------------------------------------------------------------------- summary.csv
 def summarise_rows(rows: list[dict], groups: dict[str, str], measures: tuple[Measure, ...] = MEASURES) -> list[dict]:
     """summary.csv rows: the whole cohort ('all') and each group, per level, measure, frame and row set."""
-    index = _Index(rows, groups)
+    return _summary_table(_Index(rows, groups), measures)
+
+
+def _summary_table(index: _Index, measures: tuple[Measure, ...] = MEASURES) -> list[dict]:
     table = []
-    for group in [ALL, *_group_names(groups)]:
+    for group in [ALL, *index.group_names]:
         for level in index.levels:
             if not len(index.positions(group, level)):
                 continue
@@ -357,9 +357,13 @@ def compare_groups(rows: list[dict], groups: dict[str, str], measures: tuple[Mea
     of groups and one row set, and either the primary outcomes (rotation and translation at every level)
     or one other measure at every level (and frame).
     """
-    index = _Index(rows, groups)
+    return _comparison_table(_Index(rows, groups), measures, row_sets)
+
+
+def _comparison_table(index: _Index, measures: tuple[Measure, ...] = MEASURES,
+                      row_sets: tuple[str, ...] = ROW_SETS) -> list[dict]:
     table = []
-    for a, b in itertools.combinations(_group_names(groups), 2):
+    for a, b in itertools.combinations(index.group_names, 2):
         for row_set in row_sets:
             for level in index.levels:
                 for measure in measures:
@@ -390,9 +394,12 @@ _FCR = next(m for m in MEASURES if m.column == "fcr_x")
 
 def fcr_locations(rows: list[dict], groups: dict[str, str]) -> list[dict]:
     """fcr_location.csv rows: per group (and 'all'), level and frame, the mean FCR and its 95 % ellipse."""
-    index = _Index(rows, groups)
+    return _fcr_location_table(_Index(rows, groups))
+
+
+def _fcr_location_table(index: _Index) -> list[dict]:
     table = []
-    for group in [ALL, *_group_names(groups)]:
+    for group in [ALL, *index.group_names]:
         for level in index.levels:
             for frame in index.frames(_FCR, level):
                 mine = index.cell(group, level, _FCR, frame)
@@ -412,9 +419,12 @@ def compare_fcr(rows: list[dict], groups: dict[str, str]) -> list[dict]:
     Only FCRs whose ``fcr_status`` is ok, only within one reference frame.  Corrected over one family per
     pair (every level and frame).
     """
-    index = _Index(rows, groups)
+    return _fcr_comparison_table(_Index(rows, groups))
+
+
+def _fcr_comparison_table(index: _Index) -> list[dict]:
     table = []
-    for a, b in itertools.combinations(_group_names(groups), 2):
+    for a, b in itertools.combinations(index.group_names, 2):
         for level in index.levels:
             for frame in index.frames(_FCR, level):
                 x_cell, y_cell = (index.cell(g, level, _FCR, frame) for g in (a, b))
@@ -494,10 +504,10 @@ def cohort_summary(result) -> CohortSummary:
     """Statistics of a :class:`fcr_clinic.cohort.runner.CohortResult`."""
     groups = {o.patient_id: _group_label(o.metadata["group"]) for o in result.outcomes
               if _is_group(o.metadata.get("group"))}
-    rows = result.rows
-    several = len(set(groups.values())) >= 2
-    return CohortSummary(summarise_rows(rows, groups), compare_groups(rows, groups) if several else [], groups,
-                         fcr_locations(rows, groups), compare_fcr(rows, groups) if several else [],
+    index = _Index(result.rows, groups)  # one index, every column parsed once for all the tables
+    several = len(index.group_names) >= 2
+    return CohortSummary(_summary_table(index), _comparison_table(index) if several else [], groups,
+                         _fcr_location_table(index), _fcr_comparison_table(index) if several else [],
                          participants_summary([o for o in result.outcomes if o.processed], groups))
 
 
