@@ -353,6 +353,11 @@ def _atomic_write_bytes(path: Path, data: bytes | Iterable[bytes]) -> None:
                 for chunk in data:
                     handle.write(chunk)
         os.replace(tmp, path)
+    except OSError as exc:
+        Path(tmp).unlink(missing_ok=True)
+        if exc.filename is None:  # a failed write names no file: say which one (a full disk...)
+            raise OSError(exc.errno, exc.strerror, str(path)) from exc
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

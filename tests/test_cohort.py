@@ -135,3 +135,29 @@ def test_dask_engine_without_dask_names_the_extra(cohort_dir, tmp_path, monkeypa
     monkeypatch.setitem(sys.modules, "dask.distributed", None)
     assert main(["cohort", str(cohort_dir), "--out", str(tmp_path / "o"), "--engine", "dask", "--no-reports"]) == 1
     assert "pip install 'fcr-clinic[dask]'" in capsys.readouterr().err
+
+
+def test_a_patient_input_keeps_its_paths_as_text_and_gives_paths(tmp_path):
+    """PatientInput is immutable, compares and pickles by value, and gives Paths although it keeps text."""
+    import pickle
+    from pathlib import Path
+
+    from fcr_clinic.analysis.patient import PatientInput
+
+    patient = PatientInput("P1", tmp_path / "P1" / "landmarks.csv", {"extension": tmp_path / "e.png", "flexion": None},
+                           {"group": "a"}, folder=str(tmp_path / "P1"), metadata_file=tmp_path / "P1" / "patient.json",
+                           landmark_files=(tmp_path / "a.csv", tmp_path / "b.csv"))
+    assert patient.landmarks == tmp_path / "P1" / "landmarks.csv" and isinstance(patient.landmarks, Path)
+    assert patient.images == {"extension": tmp_path / "e.png", "flexion": None}
+    assert patient.folder == tmp_path / "P1" and isinstance(patient.folder, Path)
+    assert patient.all_landmark_files == (tmp_path / "a.csv", tmp_path / "b.csv")
+    assert type(patient._landmarks) is str
+    assert pickle.loads(pickle.dumps(patient)) == patient
+    changed = patient.replace(metadata={}, notes=("n",))
+    assert changed.metadata == {} and changed.notes == ("n",) and changed.landmarks == patient.landmarks
+    assert changed != patient
+    with pytest.raises(AttributeError, match="immutable"):
+        patient.metadata = {}
+    patient.images["flexion"] = tmp_path / "x.png"  # a copy: the patient is unchanged
+    assert patient.images["flexion"] is None
+    assert "landmarks.csv" in repr(patient)

@@ -2,13 +2,18 @@
 
 from __future__ import annotations
 
+import errno
 import math
+import os
 import pickle
+import tempfile
+from contextlib import contextmanager
 
 import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from fcr_clinic.cohort import rows as rows_module
 from fcr_clinic.cohort.rows import LevelRows, LevelStore, column, concatenate, numbers, take
 from fcr_clinic.cohort.summary import _number
 
@@ -131,3 +136,83 @@ def test_every_view_of_the_rows_agrees_with_building_them_one_by_one():
     pick = [9999, 0, 4096, 4095, 17]
     assert list(take(kept, pick)) == [rows[i] for i in pick]
     assert kept[::-7].values("s") == [r["s"] for r in rows[::-7]]
+
+
+@contextmanager
+def chunks_of(shift: int):
+    """The store with chunks of ``2**shift`` rows (so that a few rows already fill several chunks)."""
+    saved = rows_module._CHUNK_SHIFT, rows_module._CHUNK, rows_module._CHUNK_MASK
+    rows_module._CHUNK_SHIFT, rows_module._CHUNK, rows_module._CHUNK_MASK = shift, 1 << shift, (1 << shift) - 1
+    try:
+        yield
+    finally:
+        rows_module._CHUNK_SHIFT, rows_module._CHUNK, rows_module._CHUNK_MASK = saved
+
+
+def resident_chunks(store: LevelStore) -> int:
+    return sum(type(item) is not int for c in store._columns.values()
+               for chunks in (c.floats, c.codes) if chunks is not None for item in chunks.items)
+
+
+@settings(max_examples=150, deadline=None)
+@given(st.lists(rows_strategy, min_size=1, max_size=6), st.integers(1, 3))
+def test_spilled_rows_come_back_as_they_went_in(patients, shift):
+    """Complete chunks go to the spill file (late columns and kinds included) and come back unchanged."""
+    everything = [row for rows in patients for row in rows]
+    with chunks_of(shift), tempfile.TemporaryDirectory() as folder:
+        store = LevelStore(spill_to=folder)
+        kept = [store.append(rows) for rows in patients]
+        # every chunk but the one being filled (floats, codes) is on disk
+        assert resident_chunks(store) <= 2 * len(store._columns)
+        if len(everything) > 2 << shift:
+            assert store._spill.size > 0
+        for rows, view in zip(patients, kept):
+            assert same_rows(list(view), rows)
+            for key in KEYS:
+                assert all(same(g, e.get(key)) for g, e in zip(view.values(key), rows))
+                np.testing.assert_array_equal(view.numbers(key, _number),
+                                              np.array([_number(r.get(key)) for r in rows], dtype=float))
+        joined = concatenate(kept)
+        assert same_rows(list(joined), everything)
+        assert same_rows(list(take(joined, list(range(len(everything)))[::-1])), everything[::-1])
+        assert os.listdir(folder) == []  # the file has no name: nothing is left behind, however the run ends
+
+
+def test_a_spilled_store_keeps_one_chunk_in_memory(tmp_path):
+    store = LevelStore(spill_to=tmp_path)
+    rows = [{"x": float(i), "s": f"t{i % 7}", "n": None if i % 5 else float(i)} for i in range(5 * 4096 + 10)]
+    kept = store.append(rows)
+    # x: floats; s: codes; n: floats and codes; the sixth chunk of each is in memory
+    assert resident_chunks(store) == 4
+    assert store._spill.size == 5 * 4096 * (8 + 4 + 8 + 4)
+    assert list(kept) == rows
+    assert kept.values("s") == [r["s"] for r in rows]
+    assert list(kept[4090:4100]) == rows[4090:4100]
+
+
+def test_a_full_disk_leaves_the_rows_in_memory(tmp_path, monkeypatch):
+    """The spill file cannot grow (no space left): the chunks not written stay in memory, no row is lost."""
+    calls = {"n": 0}
+    real = os.pwrite
+
+    def pwrite(fd, data, offset):
+        calls["n"] += 1
+        if calls["n"] > 3:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        return real(fd, data, offset)
+
+    monkeypatch.setattr(os, "pwrite", pwrite)
+    with chunks_of(4):
+        store = LevelStore(spill_to=tmp_path)
+        rows = [{"x": float(i), "s": f"t{i % 3}"} for i in range(200)]
+        kept = [store.append(rows[i:i + 7]) for i in range(0, 200, 7)]
+        assert store._spill.failed
+        assert 0 < resident_chunks(store) < 2 * 13
+        assert list(concatenate(kept)) == rows
+        assert [list(k) for k in kept] == [rows[i:i + 7] for i in range(0, 200, 7)]
+
+
+def test_a_folder_that_takes_no_file_keeps_the_rows_in_memory(tmp_path):
+    store = LevelStore(spill_to=tmp_path / "missing")
+    rows = [{"x": float(i)} for i in range(5000)]
+    assert list(store.append(rows)) == rows and store._spill is None

@@ -238,3 +238,182 @@ def test_a_commit_interrupted_after_its_pending_manifest_is_redone_on_resume(coh
     assert read_manifest(out / victim).complete
     assert f"{victim} started" in log_text(out).split("run started")[-1]  # processed again, not skipped
     assert tables(out) == reference
+
+
+# ----------------------------------------------------------------------------- a full disk
+CLONE_NEWNS, CLONE_NEWUSER = 0x00020000, 0x10000000
+MS_REMOUNT, MS_REC, MS_PRIVATE = 32, 0x4000, 1 << 18
+
+
+def _small_file_system(mountpoint: Path, size: str) -> str | None:
+    """Make ``mountpoint`` a tmpfs of ``size`` seen by this process only (its own user and mount namespaces:
+    no privilege needed, none used); why not, or None when done."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.mount.argtypes = (ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_ulong, ctypes.c_char_p)
+    uid, gid = os.getuid(), os.getgid()
+    if libc.unshare(CLONE_NEWUSER | CLONE_NEWNS) != 0:
+        return f"no user namespace for a small file system ({os.strerror(ctypes.get_errno())})"
+    Path("/proc/self/setgroups").write_text("deny")
+    Path("/proc/self/uid_map").write_text(f"0 {uid} 1")
+    Path("/proc/self/gid_map").write_text(f"0 {gid} 1")
+    if libc.mount(None, b"/", None, MS_REC | MS_PRIVATE, None) != 0 or \
+            libc.mount(b"fcr-test", str(mountpoint).encode(), b"tmpfs", 0, f"size={size}".encode()) != 0:
+        return f"cannot mount a small tmpfs ({os.strerror(ctypes.get_errno())})"
+    return None
+
+
+def _grow(mountpoint: Path, size: str) -> None:
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    libc.mount.argtypes = (ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_ulong, ctypes.c_char_p)
+    if libc.mount(None, str(mountpoint).encode(), None, MS_REMOUNT, f"size={size}".encode()) != 0:
+        raise OSError(ctypes.get_errno(), "cannot grow the tmpfs")
+
+
+def on_a_small_disk(mountpoint: Path, size: str, work) -> dict:
+    """``work(grow)`` in a forked child that sees ``mountpoint`` as a tmpfs of ``size`` (``grow(size)`` resizes
+    it); its JSON-able answer.  The namespaces and the mount belong to the child alone, and go with it."""
+    import json
+
+    mountpoint.mkdir(exist_ok=True)
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        code = 0
+        try:
+            os.close(read_end)
+            why_not = _small_file_system(mountpoint, size)
+            answer = {"skip": why_not} if why_not else work(lambda new: _grow(mountpoint, new))
+        except BaseException as exc:  # noqa: BLE001 - reported to the test
+            answer, code = {"error": f"{type(exc).__name__}: {exc}"}, 1
+        with os.fdopen(write_end, "w") as pipe:
+            pipe.write(json.dumps(answer))
+        os._exit(code)
+    os.close(write_end)
+    with os.fdopen(read_end) as pipe:
+        answer = json.loads(pipe.read() or '{"error": "the child said nothing"}')
+    os.waitpid(pid, 0)
+    if "skip" in answer:
+        pytest.skip(answer["skip"])
+    assert "error" not in answer, answer.get("error")
+    return answer
+
+
+def quietly(argv: list[str]) -> tuple[int, str, str]:
+    """main(argv): its exit code, stdout and stderr."""
+    import contextlib
+    import io
+
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(stdout):
+        code = main(argv)
+    return code, stdout.getvalue(), stderr.getvalue()
+
+
+def test_a_full_disk_stops_with_a_message_then_resume_gives_the_exact_tables(cohort, reference, tmp_path):
+    """A real full disk (a 96 KiB tmpfs): patients that no longer fit are listed in the log, the run stops at
+    the cohort tables with a message that names the folder and says what to do (no traceback), every patient
+    written so far is complete; once there is space, --resume finishes with the tables of an ordinary run."""
+    from fcr_clinic.runs.ownership import read_manifest
+
+    mountpoint = tmp_path / "disk"
+    out = mountpoint / "out"
+
+    def work(grow) -> dict:
+        answer = {}
+        answer["full_exit"], _, answer["full_stderr"] = quietly(["cohort", str(cohort), "--out", str(out), *OPTIONS])
+        answer["complete_after_full"] = sorted(
+            p.name for p in out.iterdir() if p.is_dir() and (m := read_manifest(p)) is not None and m.complete)
+        answer["errors_after_full"] = (out / "errors.csv").exists()
+        grow("64m")  # the user frees some space
+        answer["resumed_exit"], _, answer["resumed_stderr"] = quietly(
+            ["cohort", str(cohort), "--out", str(out), *OPTIONS, "--resume"])
+        answer["tables"] = {name: data.decode() for name, data in tables(out).items()}
+        answer["log"] = log_text(out)
+        return answer
+
+    answer = on_a_small_disk(mountpoint, "96k", work)
+    message = answer["full_stderr"]
+    assert answer["full_exit"] == 1
+    assert "No space left on device" in message and str(out) in message and "--resume" in message
+    assert "Traceback" not in message and not answer["errors_after_full"]
+    assert 1 <= len(answer["complete_after_full"]) < 5  # the disk filled in the middle of the cohort
+    assert "cannot write the outputs: No space left on device" in answer["log"]
+    assert answer["resumed_exit"] == 0, answer["resumed_stderr"]
+    assert {name: data.encode() for name, data in answer["tables"].items()} == reference
+    resumed = re.findall(r"run finished: .* (\d+) resumed", answer["log"])
+    assert resumed and int(resumed[-1]) == len(answer["complete_after_full"])
+
+
+def test_analyze_on_a_full_disk_keeps_the_tables_and_says_the_report_is_missing(cohort, tmp_path):
+    """The tables fit, the report does not: exit 1, the missing report named with the reason, the tables
+    those of an ordinary run."""
+    patient = sorted(p for p in cohort.iterdir() if p.is_dir())[0]
+    ordinary = tmp_path / "ordinary"
+    assert main(["analyze", str(patient), "--out", str(ordinary), "--quiet", "--no-reports"]) == 0
+    mountpoint = tmp_path / "disk"
+    out = mountpoint / "out"
+
+    def work(grow) -> dict:
+        code, stdout, stderr = quietly(["analyze", str(patient), "--out", str(out), "--quiet"])
+        written = sorted(p.name for p in (out / patient.name).iterdir())
+        return {"exit": code, "stderr": stderr, "written": written,
+                "levels": (out / patient.name / "levels.csv").read_text()}
+
+    answer = on_a_small_disk(mountpoint, "64k", work)
+    assert answer["exit"] == 1
+    assert f"error: {out / patient.name / 'report.pdf'}: report not written: cannot write report.pdf: No space " \
+           "left on device (the tables were written)" in answer["stderr"]
+    assert "Traceback" not in answer["stderr"]
+    assert "report.pdf" not in answer["written"] and "levels.csv" in answer["written"]
+    assert answer["levels"] == (ordinary / patient.name / "levels.csv").read_text()
+
+
+def test_a_report_that_cannot_be_written_is_a_row_of_errors_csv(cohort, tmp_path, monkeypatch):
+    """Asked for and not written: the patient's numbers stay, its report is listed (exit 3), never just counted."""
+    import csv
+
+    import fcr_clinic.report as report
+
+    real = report.write_patient_report
+    victim = sorted(p.name for p in cohort.iterdir() if p.is_dir())[1]
+
+    def failing(result, out_dir, **kwargs):
+        if result.patient_id == victim:
+            raise RuntimeError("the figure engine failed")
+        return real(result, out_dir, **kwargs)
+
+    monkeypatch.setattr(report, "write_patient_report", failing)
+    out = tmp_path / "out"
+    assert main(["cohort", str(cohort), "--out", str(out), "--quiet", "--uncertainty-draws", "100"]) == 3
+    with open(out / "errors.csv", newline="") as fh:
+        errors = list(csv.DictReader(fh))
+    assert errors == [{"patient_id": victim, "file": str(out / victim / "report.pdf"),
+                       "message": "report not written: RuntimeError: the figure engine failed (the tables were "
+                                  "written)"}]
+    assert (out / victim / "levels.csv").exists() and not (out / victim / "report.pdf").exists()
+    with open(out / "levels.csv", newline="") as fh:
+        assert victim in {row["patient_id"] for row in csv.DictReader(fh)}
+    monkeypatch.setattr(report, "write_patient_report", real)  # fixed: --resume writes the missing report only
+    assert main(["cohort", str(cohort), "--out", str(out), "--quiet", "--uncertainty-draws", "100", "--resume"]) == 0
+    assert (out / victim / "report.pdf").exists() and (out / "errors.csv").read_text() == "patient_id,file,message\n"
+    patients = [p for p in cohort.iterdir() if p.is_dir()]
+    assert re.findall(r"run finished: .* (\d+) resumed", log_text(out))[-1] == str(len(patients) - 1)
+
+
+def test_a_log_line_the_disk_cannot_take_is_lost_and_the_run_goes_on(tmp_path):
+    """/dev/full refuses every write (ENOSPC): the log counts the lines it lost and raises nothing."""
+    from fcr_clinic.runs.log import RunLog
+
+    if not Path("/dev/full").exists():
+        pytest.skip("no /dev/full on this system")
+    with RunLog("/dev/full") as log:
+        log.write("run started")
+        log.write("P001 done")
+    assert log.lost_lines == 2
+    with RunLog(tmp_path / "run.log") as log:
+        log.write("one\ntwo")
+    assert log.lost_lines == 0 and (tmp_path / "run.log").read_text().endswith(" one | two\n")

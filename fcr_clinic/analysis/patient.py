@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import os
 import platform
 import sys
 from dataclasses import dataclass, field
@@ -128,31 +129,103 @@ def software_versions() -> dict[str, str]:
             "opencv": cv2.__version__, "pydicom": pydicom.__version__}
 
 
-@dataclass(frozen=True, slots=True)
+def _text(path: str | os.PathLike | None) -> str | None:
+    return None if path is None else os.fspath(path)
+
+
+def _path(text: str | None) -> Path | None:
+    return None if text is None else Path(text)
+
+
 class PatientInput:
-    """Where one patient's inputs are: from a patient folder or a cohort manifest row.
+    """Where one patient's inputs are: from a patient folder or a cohort manifest row (immutable).
 
     ``landmarks`` is the landmark file (the first one when each view has its own file:
     ``landmark_files`` then holds all of them, in view order); any supported format.
     ``images[view]`` is the radiograph path or None; ``metadata`` holds patient.json keys and any
     cohort metadata (participants.csv, manifest columns; ``facing``, ``imagej_pixel_size`` and
     ``imagej_invert_y`` steer the landmark readers); ``metadata_file`` is where ``mm_per_pixel``
-    came from (for messages).
+    came from (for messages); ``notes`` are warnings found while locating the inputs (e.g.
+    conflicting metadata).
+
+    The paths are kept as text and given as :class:`~pathlib.Path` on access: a cohort holds one of
+    these per patient for the whole run, and a Path costs two to four times its text.
     """
 
-    patient_id: str
-    landmarks: Path
-    images: dict[str, Path | None]
-    metadata: dict[str, Any]
-    folder: Path | None = None
-    metadata_file: Path | None = None
-    notes: tuple[str, ...] = ()  # warnings found while locating the inputs (e.g. conflicting metadata)
-    landmark_files: tuple[Path, ...] = ()
+    __slots__ = ("patient_id", "_landmarks", "_images", "metadata", "_folder", "_metadata_file", "notes",
+                 "_landmark_files")
+
+    def __init__(self, patient_id: str, landmarks: str | os.PathLike, images: dict[str, str | os.PathLike | None],
+                 metadata: dict[str, Any], folder: str | os.PathLike | None = None,
+                 metadata_file: str | os.PathLike | None = None, notes: tuple[str, ...] = (),
+                 landmark_files: tuple[str | os.PathLike, ...] = ()):
+        init = object.__setattr__
+        init(self, "patient_id", patient_id)
+        init(self, "_landmarks", os.fspath(landmarks))
+        init(self, "_images", tuple((view, _text(path)) for view, path in images.items()))
+        init(self, "metadata", metadata)
+        init(self, "_folder", _text(folder))
+        init(self, "_metadata_file", _text(metadata_file))
+        init(self, "notes", tuple(notes))
+        init(self, "_landmark_files", tuple(os.fspath(f) for f in landmark_files))
+
+    @property
+    def landmarks(self) -> Path:
+        return Path(self._landmarks)
+
+    @property
+    def images(self) -> dict[str, Path | None]:
+        return {view: _path(text) for view, text in self._images}
+
+    @property
+    def folder(self) -> Path | None:
+        return _path(self._folder)
+
+    @property
+    def metadata_file(self) -> Path | None:
+        return _path(self._metadata_file)
+
+    @property
+    def landmark_files(self) -> tuple[Path, ...]:
+        return tuple(Path(f) for f in self._landmark_files)
 
     @property
     def all_landmark_files(self) -> tuple[Path, ...]:
         """Every landmark file of the patient (``landmarks`` alone unless each view has a file)."""
         return self.landmark_files or (self.landmarks,)
+
+    def _arguments(self) -> dict[str, Any]:
+        return {"patient_id": self.patient_id, "landmarks": self._landmarks, "images": dict(self._images),
+                "metadata": self.metadata, "folder": self._folder, "metadata_file": self._metadata_file,
+                "notes": self.notes, "landmark_files": self._landmark_files}
+
+    def replace(self, **changes: Any) -> "PatientInput":
+        """A copy with the given arguments changed (as :func:`dataclasses.replace`)."""
+        return PatientInput(**{**self._arguments(), **changes})
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError(f"PatientInput is immutable (cannot set {name!r}); use .replace()")
+
+    __delattr__ = __setattr__
+
+    def __eq__(self, other: object) -> bool:
+        if not isinstance(other, PatientInput):
+            return NotImplemented
+        return self._arguments() == other._arguments()
+
+    __hash__ = None  # type: ignore[assignment]  # it holds a dict: as the dataclass it replaces
+
+    def __reduce__(self):  # sent to worker processes
+        return _patient_input, (self._arguments(),)
+
+    def __repr__(self) -> str:
+        return (f"PatientInput(patient_id={self.patient_id!r}, landmarks={self.landmarks!r}, images={self.images!r}, "
+                f"metadata={self.metadata!r}, folder={self.folder!r}, metadata_file={self.metadata_file!r}, "
+                f"notes={self.notes!r}, landmark_files={self.landmark_files!r})")
+
+
+def _patient_input(arguments: dict[str, Any]) -> PatientInput:
+    return PatientInput(**arguments)
 
 
 def patient_id_from_folder(folder: str | Path) -> str:

@@ -35,13 +35,13 @@ def print_levels(result) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from fcr_clinic.cohort.runner import RunOptions, analyze_folder
+    from fcr_clinic.cohort.runner import REPORT_NOT_WRITTEN, RunOptions, analyze_folder
     from fcr_clinic.errors import InputError
 
     options = RunOptions(settings=settings_from(args), **output_settings(args), progress=not args.quiet)
     out = output_folder(args.out)
     try:
-        result, written = analyze_folder(args.patient_dir, out, options)
+        result, outcome, written = analyze_folder(args.patient_dir, out, options)
     except InputError as exc:
         raise capped(exc) from None
     for warning in result.warnings:
@@ -51,7 +51,11 @@ def run(args: argparse.Namespace) -> int:
     if all(level.status == "failed" for level in result.levels):
         print(f"error: {result.landmarks.source}: no level could be computed", file=sys.stderr)
         return EXIT_FAILED
-    return EXIT_OK
+    reports = [(file, message) for file, message in outcome.unprocessed_files
+               if message.startswith(REPORT_NOT_WRITTEN)]
+    for file, message in reports:  # asked for and missing: an error, although the numbers are written
+        print(f"error: {file}: {message}", file=sys.stderr)
+    return EXIT_FAILED if reports else EXIT_OK
 
 
 def register(sub, parents) -> None:

@@ -7,10 +7,16 @@ text kept once), about 300 bytes a row.  The rows come back as the very dicts th
 keys in the same order, same values and types): :class:`LevelRows` is a sequence of them, built
 on access, and it gives whole columns without building any row (:meth:`LevelRows.values`,
 :meth:`LevelRows.numbers`), which is how the cohort statistics read them.
+
+Given a folder (``LevelStore(spill_to=...)``, the cohort's output folder), every chunk of 4,096 rows
+goes, once complete, to an unnamed file there and is read back when needed: a cohort's rows then cost
+the memory of one chunk, whatever the number of patients.
 """
 
 from __future__ import annotations
 
+import os
+import tempfile
 from array import array
 from collections.abc import Sequence
 from typing import Any, Callable, Iterable, Iterator
@@ -31,23 +37,97 @@ _FEW = 32
 _ROW_BLOCK = 1024
 
 
+class _SpillFile:
+    """An unnamed file (gone when closed, or when the process dies) that holds the complete chunks of a
+    store, so that a cohort's rows do not stay in memory."""
+
+    __slots__ = ("failed", "file", "size")
+
+    def __init__(self, directory: str | os.PathLike | None):
+        self.file = tempfile.TemporaryFile(dir=directory, prefix=".fcr-rows-")
+        self.size, self.failed = 0, False
+
+    def write(self, chunk: array) -> int | None:
+        """Append ``chunk``'s bytes and return their offset in the file; None when it cannot be written
+        (a full disk...): that chunk, and every later one, then stays in memory."""
+        if self.failed:
+            return None
+        data, offset = memoryview(chunk).cast("B"), self.size
+        written = 0
+        try:
+            while written < len(data):
+                written += os.pwrite(self.file.fileno(), data[written:], offset + written)
+        except OSError:
+            self.failed = True
+            return None
+        self.size += len(data)
+        return offset
+
+    def read(self, offset: int, typecode: str) -> array:
+        size = array(typecode).itemsize * _CHUNK
+        data = os.pread(self.file.fileno(), size, offset)
+        if len(data) != size:
+            raise OSError(f"the cohort's row file ended early ({len(data)} of {size} bytes at {offset})")
+        return array(typecode, data)
+
+
+class _Chunks:
+    """A column's chunks of one type: each a resident ``array``, or (complete and spilled) its offset in the
+    store's spill file; the last chunk read back is kept (a patient's rows lie in one or two chunks)."""
+
+    __slots__ = ("cached", "items", "spill", "typecode")
+
+    def __init__(self, typecode: str, length: int, spill: _SpillFile | None, fill: int = 0):
+        """Chunks covering rows ``0 .. length`` (the chunk of row ``length`` included), every value ``fill``."""
+        self.typecode, self.spill, self.cached = typecode, spill, None
+        self.items: list[array | int] = [_zero_chunk(typecode) for _ in range((length >> _CHUNK_SHIFT) + 1)]
+        if fill:
+            for chunk in self.items:
+                chunk[:] = array(typecode, [fill]) * _CHUNK
+        for index in range(len(self.items) - 1):  # complete already (a column that appears late)
+            self.spill_chunk(index)
+
+    def __len__(self) -> int:
+        return len(self.items)
+
+    def __getitem__(self, index: int) -> array:
+        item = self.items[index]
+        if type(item) is not int:
+            return item
+        if self.cached is None or self.cached[0] != index:
+            self.cached = (index, self.spill.read(item, self.typecode))
+        return self.cached[1]
+
+    def ensure(self, index: int) -> array:
+        """The chunk of index ``index``, allocated (zeros) when it is the next one."""
+        if index == len(self.items):
+            self.items.append(_zero_chunk(self.typecode))
+        return self.items[index]
+
+    def spill_chunk(self, index: int) -> None:
+        """Move the complete chunk ``index`` to the spill file, if there is one and it can be written."""
+        item = self.items[index]
+        if self.spill is not None and type(item) is not int:
+            offset = self.spill.write(item)
+            if offset is not None:
+                self.items[index] = offset
+
+
 class _Column:
     """One column: numbers (``type(value) is float``) in float chunks; any other value as a code into
     the vocabulary (code 0 says "the number in ``floats``").  ``floats`` exists once a number came,
     ``codes`` once anything else did; both cover every row of the column."""
 
-    __slots__ = ("codes", "floats", "lookup", "vocabulary")
+    __slots__ = ("codes", "floats", "lookup", "spill", "vocabulary")
 
-    def __init__(self, length: int):
-        self.floats: list[array] | None = None
-        self.codes: list[array] | None = None
+    def __init__(self, length: int, spill: _SpillFile | None = None):
+        self.spill = spill
+        self.floats: _Chunks | None = None
+        self.codes: _Chunks | None = None
         self.vocabulary: list[Any] = [None]  # entry 0 is never read: it stands for "a number"
         self.lookup: dict[Any, int] = {}  # text -> code; other values by (type, value)
         if length:  # a column that appears after some rows: those rows lack the key
-            self.codes = _chunks("I", length)
-            missing = self._code(_MISSING)
-            for chunk in self.codes:
-                chunk[:] = array("I", [missing]) * _CHUNK
+            self.codes = _Chunks("I", length, spill, fill=self._code(_MISSING))
 
     def _code(self, value) -> int:
         try:
@@ -66,16 +146,16 @@ class _Column:
         chunk, offset = length >> _CHUNK_SHIFT, length & _CHUNK_MASK
         if type(value) is float:
             if self.floats is None:
-                self.floats = _chunks("d", length)
-            _ensure(self.floats, chunk, "d")[offset] = value
+                self.floats = _Chunks("d", length, self.spill)
+            self.floats.ensure(chunk)[offset] = value
             if self.codes is not None:
-                _ensure(self.codes, chunk, "I")[offset] = 0
+                self.codes.ensure(chunk)[offset] = 0
             return
         if self.codes is None:
-            self.codes = _chunks("I", length)  # zeros: the rows so far were numbers
-        _ensure(self.codes, chunk, "I")[offset] = self._code(value)
+            self.codes = _Chunks("I", length, self.spill)  # zeros: the rows so far were numbers
+        self.codes.ensure(chunk)[offset] = self._code(value)
         if self.floats is not None:
-            _ensure(self.floats, chunk, "d")
+            self.floats.ensure(chunk)
 
     def value(self, row: int):
         chunk, offset = row >> _CHUNK_SHIFT, row & _CHUNK_MASK
@@ -84,24 +164,17 @@ class _Column:
         code = self.codes[chunk][offset]
         return self.floats[chunk][offset] if code == 0 else self.vocabulary[code]
 
+    def spill_chunk(self, index: int) -> None:
+        for chunks in (self.floats, self.codes):
+            if chunks is not None:
+                chunks.spill_chunk(index)
+
 
 def _zero_chunk(typecode: str) -> array:
     return array(typecode, bytes(array(typecode).itemsize * _CHUNK))
 
 
-def _chunks(typecode: str, length: int) -> list[array]:
-    """Zero-filled chunks covering rows ``0 .. length`` (the chunk of row ``length`` included)."""
-    return [_zero_chunk(typecode) for _ in range((length >> _CHUNK_SHIFT) + 1)]
-
-
-def _ensure(chunks: list[array], chunk: int, typecode: str) -> array:
-    """The chunk of index ``chunk``, allocated (zeros) when it is the next one."""
-    if chunk == len(chunks):
-        chunks.append(_zero_chunk(typecode))
-    return chunks[chunk]
-
-
-def _gather(chunks: list[array], dtype, positions: range | np.ndarray) -> np.ndarray:
+def _gather(chunks: _Chunks, dtype, positions: range | np.ndarray) -> np.ndarray:
     """A chunked column's values at ``positions``; a range joins only the chunks it covers (a patient's
     rows cost the same in a cohort of 100 or 100,000)."""
     if isinstance(positions, range) and positions.step == 1:
@@ -111,7 +184,8 @@ def _gather(chunks: list[array], dtype, positions: range | np.ndarray) -> np.nda
         joined = np.concatenate([np.frombuffer(chunks[i], dtype=dtype) for i in range(first, last + 1)])
         offset = first << _CHUNK_SHIFT
         return joined[positions.start - offset:positions.stop - offset]
-    return np.concatenate([np.frombuffer(c, dtype=dtype) for c in chunks])[np.asarray(positions, dtype=np.intp)]
+    return np.concatenate([np.frombuffer(chunks[i], dtype=dtype)
+                           for i in range(len(chunks))])[np.asarray(positions, dtype=np.intp)]
 
 
 def _decoded(column: _Column, positions: range | np.ndarray, table: np.ndarray,
@@ -128,9 +202,21 @@ def _decoded(column: _Column, positions: range | np.ndarray, table: np.ndarray,
 
 class LevelStore:
     """Append-only columnar store of level rows (dicts); :meth:`append` returns the rows as a
-    :class:`LevelRows`."""
+    :class:`LevelRows`.
 
-    def __init__(self) -> None:
+    ``spill_to``: a folder where each chunk of rows, once complete, goes to an unnamed file (removed
+    by the system when the store is closed or the process ends, however it ends), so that the store's
+    memory stays that of one chunk, whatever the number of rows; chunks read back are read from
+    there.  None keeps every row in memory.  When the file cannot be written (full disk) the rows
+    simply stay in memory."""
+
+    def __init__(self, spill_to: str | os.PathLike | None = None) -> None:
+        self._spill: _SpillFile | None = None
+        if spill_to is not None:
+            try:
+                self._spill = _SpillFile(spill_to)
+            except OSError:  # a folder that takes no file now will say so when the outputs are written
+                pass
         self._columns: dict[str, _Column] = {}
         self._keys = array("I")  # per row: its key order, an index into _key_orders
         self._key_orders: list[tuple[str, ...]] = []
@@ -150,8 +236,11 @@ class LevelStore:
                 self._key_orders.append(keys)
                 for key in keys:
                     if key not in self._columns:
-                        self._columns[key] = _Column(len(self))
+                        self._columns[key] = _Column(len(self), self._spill)
             length = len(self)
+            if length and not length & _CHUNK_MASK and self._spill is not None:  # a chunk is complete
+                for column in self._columns.values():
+                    column.spill_chunk((length >> _CHUNK_SHIFT) - 1)
             for key, column in self._columns.items():
                 column.append(row.get(key, _MISSING), length)
             self._keys.append(order)

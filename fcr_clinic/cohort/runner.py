@@ -175,12 +175,15 @@ def _visible(patient: PatientInput, show_identifiers: bool) -> PatientInput:
     """The patient with the metadata its outputs may show (identifying keys withheld, and named)."""
     public, hidden = public_metadata(patient.metadata, show_identifiers)
     notes = patient.notes + ((withheld_note(hidden),) if hidden else ())
-    return replace(patient, metadata=public, notes=notes)
+    return patient.replace(metadata=public, notes=notes)
 
 
-def _patient_outcome(result: PatientResult, warnings: list[str]) -> PatientOutcome:
+def _patient_outcome(result: PatientResult, warnings: list[str], report_problem: tuple[str, str] | None = None
+                     ) -> PatientOutcome:
     unprocessed = [(str(image.path), f"image not used: {image.problem}")
                    for image in result.images.values() if image.problem]
+    if report_problem is not None:  # asked for and not written: listed (errors.csv), never just counted
+        unprocessed.append(report_problem)
     if all(level.status == "failed" for level in result.levels):
         unprocessed.append((str(result.landmarks.source), "no level could be computed: "
                             + "; ".join(f"{lv.level}: {lv.message}" for lv in result.levels)))
@@ -188,20 +191,32 @@ def _patient_outcome(result: PatientResult, warnings: list[str]) -> PatientOutco
                           unprocessed_files=unprocessed)
 
 
-def _write_patient(result: PatientResult, out_dir: Path, options: RunOptions) -> list[str]:
-    """Tables and (optionally) reports of one patient into ``out_dir/<patient_id>/``; returns warnings."""
+#: How a report that was asked for and could not be written begins its message (errors.csv, analyze).
+REPORT_NOT_WRITTEN = "report not written"
+
+
+def _write_patient(result: PatientResult, out_dir: Path, options: RunOptions, target: Path
+                   ) -> tuple[list[str], tuple[str, str] | None]:
+    """Tables and (optionally) reports of one patient into ``out_dir/<patient_id>/`` (a staging folder whose
+    contents go to ``target``); returns its warnings, and (file, message) when its report could not be written."""
     from fcr_clinic.analysis.outputs import write_patient_tables
 
     write_patient_tables(result, out_dir)
     warnings = [str(w) for w in result.warnings]
-    if options.write_reports:
-        try:
-            from fcr_clinic.report import write_patient_report
+    if not options.write_reports:
+        return warnings, None
+    try:
+        from fcr_clinic.report import write_patient_report
 
-            write_patient_report(result, out_dir, show_identifiers=options.show_identifiers)
-        except Exception as exc:  # a report failure must not lose the patient's numbers
-            warnings.append(f"report not written: {type(exc).__name__}: {exc}")
-    return warnings
+        write_patient_report(result, out_dir, show_identifiers=options.show_identifiers)
+    except OSError as exc:  # a full disk...: the report's file, where it would have gone
+        name = Path(exc.filename).name if exc.filename else "report.pdf"
+        return warnings, (str(target / name), f"{REPORT_NOT_WRITTEN}: cannot write {name}: {exc.strerror or exc} "
+                                              "(the tables were written)")
+    except Exception as exc:  # a report failure must not lose the patient's numbers
+        return warnings, (str(target / "report.pdf"), f"{REPORT_NOT_WRITTEN}: {type(exc).__name__}: {exc} "
+                                                      "(the tables were written)")
+    return warnings, None
 
 
 def _forget(target: Path) -> None:
@@ -242,7 +257,7 @@ def analyse_and_commit(patient: PatientInput, out_dir: str | Path, options: RunO
             step("analysed")
         staging = new_staging(out)
         try:
-            outcome = _patient_outcome(result, _write_patient(result, staging, options))
+            outcome = _patient_outcome(result, *_write_patient(result, staging, options, target))
             info = {"run": run, "patient_id": patient.patient_id, "settings": settings_record(options),
                     "software": software_record(), "inputs": inputs, "outcome": outcome.to_dict()}
             # while its files move the manifest names the run only: an incomplete one is never resumed from
@@ -273,6 +288,7 @@ def process_patient(patient: PatientInput, out_dir: str | Path, options: RunOpti
         where = Path(exc.filename) if exc.filename else Path(out_dir)
         writing = Path(out_dir).resolve() in (where.resolve(), *where.resolve().parents)
         verb = "cannot write the outputs" if writing else "cannot read"
+        where = target if writing else where  # not the staging file the outputs were being written into
         return PatientOutcome(patient.patient_id, metadata=metadata,
                               errors=[(str(where), f"{verb}: {exc.strerror or exc}")])
     except MemoryError:
@@ -293,7 +309,8 @@ def _process_task(payload: tuple[PatientInput, Path, RunOptions]) -> PatientOutc
 def resumable_outcome(patient: PatientInput, out_dir: Path, options: RunOptions,
                       software: dict | None = None) -> PatientOutcome | None:
     """The recorded outcome of a patient whose outputs are complete and whose inputs (by hash), settings
-    and software are those of this run; None when it must be processed again."""
+    and software are those of this run; None when it must be processed again (also when its report, asked
+    for, could not be written)."""
     target = out_dir / patient.patient_id
     try:
         manifest = read_manifest(target)
@@ -306,7 +323,10 @@ def resumable_outcome(patient: PatientInput, out_dir: Path, options: RunOptions,
             return None
         if owned_files(target, manifest) != set(manifest.files):
             return None
-        return PatientOutcome.from_dict(info["outcome"])
+        outcome = PatientOutcome.from_dict(info["outcome"])
+        if any(message.startswith(REPORT_NOT_WRITTEN) for _, message in outcome.unprocessed_files):
+            return None  # its report is still missing (a full disk, since freed?): try again
+        return outcome
     except (OutputFolderError, OSError, KeyError, TypeError, ValueError):
         return None
 
@@ -500,7 +520,9 @@ def _run_patients_then_tables(cohort: Cohort, out: Path, options: RunOptions, su
         if entry.problem is not None:
             log.write(f"{entry.patient_id} failed: {entry.problem.problems[0]}")
     by_id: dict[str, PatientOutcome] = {}
-    store = LevelStore()  # the parent keeps every level row by column: a cohort's memory grows by ~2 kB a patient
+    # the parent keeps every level row by column, complete chunks of them in an unnamed file of the output
+    # folder: its memory does not grow with the rows of the cohort
+    store = LevelStore(spill_to=out)
 
     inputs = {p.patient_id: p for p in patients}
 
@@ -545,6 +567,16 @@ def _run_patients_then_tables(cohort: Cohort, out: Path, options: RunOptions, su
 def _write_cohort_tables(result: CohortResult, out: Path, options: RunOptions, summarise: Callable | None,
                          info: dict) -> list[Path]:
     """The cohort files, staged, then committed beside the patient folders they describe."""
+    try:
+        return _staged_cohort_tables(result, out, options, summarise, info)
+    except OSError as exc:  # a full disk...: the tables are the last step, and every patient done is kept
+        raise OSError(exc.errno, f"cannot write the cohort tables: {exc.strerror or exc}. The outputs of the "
+                                 "patients processed so far are kept: once that is fixed, run the same command "
+                                 "with --resume to finish", str(out)) from exc
+
+
+def _staged_cohort_tables(result: CohortResult, out: Path, options: RunOptions, summarise: Callable | None,
+                          info: dict) -> list[Path]:
     staging = new_staging(out)
     try:
         with raw_cells(options.raw_cells):
@@ -616,8 +648,11 @@ def _write_patients_table(path: Path, outcomes: list[PatientOutcome]) -> Path:
 
 # ----------------------------------------------------------------------------- one patient, as analyze does
 def analyze_folder(folder: str | Path, out_dir: str | Path, options: RunOptions = RunOptions()
-                   ) -> tuple[PatientResult, list[Path]]:
+                   ) -> tuple[PatientResult, PatientOutcome, list[Path]]:
     """``fcr-clinic analyze`` as a library call: one patient folder into ``out_dir/<patient_id>/``.
+
+    Returns the analysis, the outcome (its ``unprocessed_files`` name an image not used, or a report that
+    could not be written) and the files written.
 
     ``out_dir`` may not be the patient folder, lie inside it or contain it, nor hold a cohort run; a second
     run into the same ``out_dir`` is refused while one runs.  Earlier outputs are replaced (or, when the
@@ -650,8 +685,8 @@ def analyze_folder(folder: str | Path, out_dir: str | Path, options: RunOptions 
             _forget(target)
             raise
         with _stage_bar(options.progress, "reports" if options.write_reports else "tables") as step:
-            result, _, written = analyse_and_commit(patient, out, options, run="analyze", step=step)
-    return result, written
+            result, outcome, written = analyse_and_commit(patient, out, options, run="analyze", step=step)
+    return result, outcome, written
 
 
 @contextmanager

@@ -13,22 +13,36 @@ LOG_NAME = "run.log"
 
 
 class RunLog:
-    """Append timestamped lines to a run log (``with RunLog(path) as log: log.write("...")``)."""
+    """Append timestamped lines to a run log (``with RunLog(path) as log: log.write("...")``).
+
+    A line that cannot be written (a full disk) is lost, and never stops the run: the patients'
+    outcomes and the cohort tables, not the log, are what a run owes; ``lost_lines`` counts them."""
 
     def __init__(self, path: str | Path | None):
         self.path = Path(path) if path is not None else None
         self._file = None
+        self._partial = False  # the last line was cut short: the next one starts on a line of its own
+        self.lost_lines = 0
 
     def __enter__(self) -> "RunLog":
         if self.path is not None:
-            self._file = open(self.path, "a", encoding="utf-8", buffering=1)
+            self._file = open(self.path, "ab", buffering=0)  # one write per line: nothing waits in a buffer
         return self
 
     def write(self, message: str) -> None:
         if self._file is None:
             return
         stamp = _dt.datetime.now().astimezone().isoformat(timespec="milliseconds")
-        self._file.write(f"{stamp} {' | '.join(message.splitlines())}\n")
+        line = f"{chr(10) if self._partial else ''}{stamp} {' | '.join(message.splitlines())}\n".encode()
+        written = 0
+        try:
+            while written < len(line):
+                written += self._file.write(line[written:]) or 0
+        except OSError:
+            self.lost_lines += 1
+            self._partial = written > 0 or self._partial
+            return
+        self._partial = False
 
     def __exit__(self, *exc) -> None:
         if self._file is not None:
