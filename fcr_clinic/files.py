@@ -363,6 +363,33 @@ def _atomic_write_bytes(path: Path, data: bytes | Iterable[bytes]) -> None:
         raise
 
 
+def write_all_or_none(contents: Sequence[tuple[str | Path, bytes]]) -> list[Path]:
+    """Write several files so that either all of them are replaced or none: each is written in full beside
+    its target first (a full disk fails there, before anything is replaced), then they are all moved in."""
+    staged: list[tuple[str, Path]] = []
+    try:
+        for target, data in contents:
+            target = Path(target)
+            fd, temporary = tempfile.mkstemp(prefix=f"{TEMPORARY_PREFIX}{target.name}.", dir=target.parent)
+            staged.append((temporary, target))
+            os.chmod(temporary, 0o666 & ~_umask())
+            with os.fdopen(fd, "wb") as handle:
+                handle.write(data)
+    except OSError as exc:
+        for temporary, _ in staged:
+            Path(temporary).unlink(missing_ok=True)
+        if exc.filename is None and staged:
+            raise OSError(exc.errno, exc.strerror, str(staged[-1][1])) from exc
+        raise
+    except BaseException:
+        for temporary, _ in staged:
+            Path(temporary).unlink(missing_ok=True)
+        raise
+    for temporary, target in staged:
+        os.replace(temporary, target)
+    return [target for _, target in staged]
+
+
 def write_bytes(path: str | Path, data: bytes) -> Path:
     """Write bytes atomically: a reader, or a process killed meanwhile, never leaves half a file."""
     path = Path(path)

@@ -17,6 +17,7 @@ import pytest
 from fcr_clinic.cli import main
 from fcr_clinic.runs import OutputLock, WorkerDied, run_in_workers, worker_count
 from fcr_clinic.runs.workers import cores
+from small_disk import on_a_small_disk
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="worker processes and kill -9 need POSIX")
 
@@ -241,67 +242,6 @@ def test_a_commit_interrupted_after_its_pending_manifest_is_redone_on_resume(coh
 
 
 # ----------------------------------------------------------------------------- a full disk
-CLONE_NEWNS, CLONE_NEWUSER = 0x00020000, 0x10000000
-MS_REMOUNT, MS_REC, MS_PRIVATE = 32, 0x4000, 1 << 18
-
-
-def _small_file_system(mountpoint: Path, size: str) -> str | None:
-    """Make ``mountpoint`` a tmpfs of ``size`` seen by this process only (its own user and mount namespaces:
-    no privilege needed, none used); why not, or None when done."""
-    import ctypes
-
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.mount.argtypes = (ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_ulong, ctypes.c_char_p)
-    uid, gid = os.getuid(), os.getgid()
-    if libc.unshare(CLONE_NEWUSER | CLONE_NEWNS) != 0:
-        return f"no user namespace for a small file system ({os.strerror(ctypes.get_errno())})"
-    Path("/proc/self/setgroups").write_text("deny")
-    Path("/proc/self/uid_map").write_text(f"0 {uid} 1")
-    Path("/proc/self/gid_map").write_text(f"0 {gid} 1")
-    if libc.mount(None, b"/", None, MS_REC | MS_PRIVATE, None) != 0 or \
-            libc.mount(b"fcr-test", str(mountpoint).encode(), b"tmpfs", 0, f"size={size}".encode()) != 0:
-        return f"cannot mount a small tmpfs ({os.strerror(ctypes.get_errno())})"
-    return None
-
-
-def _grow(mountpoint: Path, size: str) -> None:
-    import ctypes
-
-    libc = ctypes.CDLL(None, use_errno=True)
-    libc.mount.argtypes = (ctypes.c_char_p, ctypes.c_char_p, ctypes.c_char_p, ctypes.c_ulong, ctypes.c_char_p)
-    if libc.mount(None, str(mountpoint).encode(), None, MS_REMOUNT, f"size={size}".encode()) != 0:
-        raise OSError(ctypes.get_errno(), "cannot grow the tmpfs")
-
-
-def on_a_small_disk(mountpoint: Path, size: str, work) -> dict:
-    """``work(grow)`` in a forked child that sees ``mountpoint`` as a tmpfs of ``size`` (``grow(size)`` resizes
-    it); its JSON-able answer.  The namespaces and the mount belong to the child alone, and go with it."""
-    import json
-
-    mountpoint.mkdir(exist_ok=True)
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        code = 0
-        try:
-            os.close(read_end)
-            why_not = _small_file_system(mountpoint, size)
-            answer = {"skip": why_not} if why_not else work(lambda new: _grow(mountpoint, new))
-        except BaseException as exc:  # noqa: BLE001 - reported to the test
-            answer, code = {"error": f"{type(exc).__name__}: {exc}"}, 1
-        with os.fdopen(write_end, "w") as pipe:
-            pipe.write(json.dumps(answer))
-        os._exit(code)
-    os.close(write_end)
-    with os.fdopen(read_end) as pipe:
-        answer = json.loads(pipe.read() or '{"error": "the child said nothing"}')
-    os.waitpid(pid, 0)
-    if "skip" in answer:
-        pytest.skip(answer["skip"])
-    assert "error" not in answer, answer.get("error")
-    return answer
-
-
 def quietly(argv: list[str]) -> tuple[int, str, str]:
     """main(argv): its exit code, stdout and stderr."""
     import contextlib
@@ -417,3 +357,32 @@ def test_a_log_line_the_disk_cannot_take_is_lost_and_the_run_goes_on(tmp_path):
     with RunLog(tmp_path / "run.log") as log:
         log.write("one\ntwo")
     assert log.lost_lines == 0 and (tmp_path / "run.log").read_text().endswith(" one | two\n")
+
+
+def test_files_written_all_or_none_replace_none_on_a_full_disk(tmp_path):
+    """Two files to replace together, the second too big for the disk: both stay as they were, no temporary
+    file is left, and the error names the file that did not fit."""
+    from fcr_clinic.files import write_all_or_none
+
+    mountpoint = tmp_path / "disk"
+
+    def work(grow) -> dict:
+        first, second = mountpoint / "extension.json", mountpoint / "flexion.json"
+        first.write_bytes(b"old first")
+        second.write_bytes(b"old second")
+        try:
+            write_all_or_none([(first, b"new first"), (second, bytes(200_000))])
+            failure = None
+        except OSError as exc:
+            failure = {"strerror": exc.strerror, "filename": exc.filename}
+        kept = {p.name: p.read_bytes().decode() for p in mountpoint.iterdir()}
+        grow("1m")
+        written = write_all_or_none([(first, b"new first"), (second, b"new second")])
+        return {"failure": failure, "kept": kept, "written": [p.name for p in written],
+                "after": {p.name: p.read_bytes().decode() for p in mountpoint.iterdir()}}
+
+    answer = on_a_small_disk(mountpoint, "64k", work)
+    assert answer["failure"] == {"strerror": "No space left on device", "filename": str(mountpoint / "flexion.json")}
+    assert answer["kept"] == {"extension.json": "old first", "flexion.json": "old second"}
+    assert answer["written"] == ["extension.json", "flexion.json"]
+    assert answer["after"] == {"extension.json": "new first", "flexion.json": "new second"}

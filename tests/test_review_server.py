@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import http.client
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -485,3 +486,54 @@ def test_no_browser_is_opened_without_a_display(monkeypatch):
     assert _open_browser("http://127.0.0.1:1/t/") is False and opened == []  # never a text browser in the terminal
     monkeypatch.setenv("DISPLAY", ":0")
     assert _open_browser("http://127.0.0.1:1/t/") is True and opened
+
+
+# ----------------------------------------------------------------------------- a full disk
+def test_a_save_on_a_full_disk_is_refused_and_leaves_the_landmarks_in_place(tmp_path):
+    """A real full disk (a tmpfs filled to the last block): the save answers 500 naming the file and the reason,
+    the patient's landmark files (here a LabelMe pair) are all still in place, byte for byte, and once there is
+    space again the same save succeeds."""
+    from small_disk import on_a_small_disk
+
+    mountpoint = tmp_path / "disk"
+
+    def work(grow) -> dict:
+        folder = Path(shutil.copytree(FIXTURES / "P002", mountpoint / "P002"))
+        landmarks, _ = read_landmarks(folder / "landmarks.csv")
+        write_landmarks(folder, landmarks, "labelme", {v: folder / f"{v}.png" for v in VIEWS})
+        (folder / "landmarks.csv").unlink()
+        srv = ReviewServer(open_review(folder, AnalysisSettings(uncertainty_draws=200))).start()
+        try:
+            client = Client(srv)
+            _, loaded = client.get("api/patients/0")
+            before = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+            filler = os.open(mountpoint / "filler", os.O_WRONLY | os.O_CREAT)
+            try:
+                while os.write(filler, bytes(65536)):
+                    pass
+            except OSError:  # the disk is full
+                pass
+            os.close(filler)
+            full, refused = client.post("api/patients/0/save", {"landmarks": loaded["landmarks"],
+                                                                 "version": loaded["version"]})
+            after = {p.name: p.read_bytes() for p in folder.iterdir() if p.is_file()}
+            history = folder / REVIEW_DIR_NAME / "history"
+            versions = sorted(p.name for p in history.iterdir()) if history.is_dir() else []
+            os.unlink(mountpoint / "filler")
+            status, saved = client.post("api/patients/0/save", {"landmarks": loaded["landmarks"],
+                                                                 "version": loaded["version"]})
+            return {"full": full, "refused": refused, "unchanged": after == before, "versions": versions,
+                    "status": status,
+                    "saved": saved, "files": [p.name for p in find_landmark_files(folder)],
+                    "csv": str(folder / "landmarks.csv")}
+        finally:
+            srv.stop()
+
+    answer = on_a_small_disk(mountpoint, "4m", work)
+    assert answer["full"] == 500
+    message = answer["refused"]["error"]
+    assert message.startswith(f"{answer['csv']}: No space left on device (writing ")
+    assert message.endswith("; not saved, the landmark files are unchanged")
+    assert answer["unchanged"] and answer["versions"] == []  # no half-made version in the history
+    assert answer["status"] == 200, answer["saved"]
+    assert answer["files"] == ["landmarks.csv"]

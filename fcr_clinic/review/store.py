@@ -45,7 +45,7 @@ from typing import Any
 import numpy as np
 
 from fcr_clinic.errors import InputError
-from fcr_clinic.files import read_json, write_bytes, write_json
+from fcr_clinic.files import read_json, write_all_or_none, write_json
 from fcr_clinic.landmarks.model import VIEWS, Landmarks
 from fcr_clinic.landmarks.reader import find_landmark_files, read_landmarks
 from fcr_clinic.landmarks.writer import write_landmarks_csv
@@ -228,6 +228,23 @@ def _archive(place: Place, files: tuple[Path, ...], reason: str, extra: dict | N
     history = _safe_dir(_review_dir(place), HISTORY_DIR_NAME)
     version_id = _new_version_id(history)
     folder = _safe_dir(history, version_id)
+    try:
+        _keep_files(place, files, folder, version_id, reason, extra)
+    except BaseException:  # a full disk...: no half-made version stays in the history
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    return version_id
+
+
+def _discard_version(place: Place, version_id: str | None) -> None:
+    """Remove a history version made for a change that then failed (it would list a replacement that did not
+    happen)."""
+    if version_id is not None:
+        shutil.rmtree(place.review_dir / HISTORY_DIR_NAME / version_id, ignore_errors=True)
+
+
+def _keep_files(place: Place, files: tuple[Path, ...], folder: Path, version_id: str, reason: str,
+                extra: dict | None) -> None:
     records = []
     for path in files:
         relative = _relative(place, path)
@@ -247,7 +264,6 @@ def _archive(place: Place, files: tuple[Path, ...], reason: str, extra: dict | N
     info = {"id": version_id, "archived_at": _iso(_now()), "archived_by": os_user(), "host": socket.gethostname(),
             "reason": reason, "files": records, **(extra or {})}
     write_json(folder / VERSION_NAME, info)
-    return version_id
 
 
 def list_history(slot: PatientSlot) -> list[dict]:
@@ -322,22 +338,34 @@ def save_landmarks(slot: PatientSlot, landmarks: Landmarks, base_version: str) -
     with _lock_for(place.root):
         _check_version(slot, base_version)
         files = current_files(slot)
-        archived = _archive(place, files, "replaced by a save")
-        for path in files:  # other formats, one file per view: kept in the history, no longer candidates
-            if path != place.landmarks_csv:
-                path.unlink()
-        write_landmarks_csv(place.landmarks_csv, landmarks)
+        archived = None
+        try:
+            archived = _archive(place, files, "replaced by a save")
+            write_landmarks_csv(place.landmarks_csv, landmarks)  # atomic: the old file stays until this is whole
+        except OSError as exc:  # a full disk...: nothing was replaced
+            _discard_version(place, archived)
+            raise RequestError(500, f"{place.landmarks_csv}: {_why(exc)}; not saved, the landmark files are "
+                                    "unchanged") from None
         written, problems = read_landmarks(place.landmarks_csv)
         if problems or not _same_corners(written, landmarks):
             raise RequestError(500, f"{place.landmarks_csv} does not read back as written: "
                                     f"{problem_text(InputError(problems)) if problems else 'corners differ'}; "
                                     f"the previous version is in the history ({archived})")
+        for path in files:  # other formats, one file per view: kept in the history, no longer candidates
+            if path != place.landmarks_csv:
+                path.unlink()
         version = fingerprint(slot)
         entry = _append_log(place, {"action": "save", "file": _relative(place, place.landmarks_csv),
                                     "version": version, "archived": archived,
                                     "replaced": [_relative(place, p) for p in files]})
     return {"version": version, "archived": archived, "saved_at": entry["time"], "saved_by": entry["user"],
             "file": str(place.landmarks_csv)}
+
+
+def _why(exc: OSError) -> str:
+    """An OSError in words, with the file it concerned when that is not the one the message names."""
+    where = f" (writing {exc.filename})" if exc.filename else ""
+    return f"{exc.strerror or exc}{where}"
 
 
 def restore_version(slot: PatientSlot, version_id: str, base_version: str) -> dict:
@@ -347,13 +375,18 @@ def restore_version(slot: PatientSlot, version_id: str, base_version: str) -> di
         _check_version(slot, base_version)
         pairs = _version_files(place, version_id)
         files = current_files(slot)
-        archived = _archive(place, files, "replaced by a restore", {"restored": version_id})
+        archived = None
+        try:
+            archived = _archive(place, files, "replaced by a restore", {"restored": version_id})
+            write_all_or_none([(target, source.read_bytes()) for source, target in pairs])
+        except OSError as exc:  # a full disk...: nothing was replaced
+            _discard_version(place, archived)
+            raise RequestError(500, f"{place.root}: {_why(exc)}; not restored, the landmark files are "
+                                    "unchanged") from None
         targets = {target for _, target in pairs}
         for path in files:
             if path not in targets:
                 path.unlink()
-        for source, target in pairs:
-            write_bytes(target, source.read_bytes())
         version = fingerprint(slot)
         entry = _append_log(place, {"action": "restore", "restored": version_id, "archived": archived,
                                     "version": version})
