@@ -152,6 +152,20 @@ def test_a_dying_worker_costs_only_its_task_after_one_retry(tmp_path):
     assert any("once started on worker" in e and "(attempt 2)" in e for e in events)
 
 
+def test_the_task_waiting_behind_a_dying_one_is_not_charged_for_its_death(tmp_path):
+    """One worker holds two tasks (the one it works on and the next): when it dies on the first, the second,
+    never started, goes to the next worker without counting an attempt; "started" is logged when a worker
+    really begins a task."""
+    events: list[str] = []
+    keys = ["a", "always", "b"]
+    results = dict(run_in_workers([(k, (k, str(tmp_path))) for k in keys], crashing_target, 1, on_event=events.append))
+    assert results["a"] == "A" and results["b"] == "B"
+    assert isinstance(results["always"], WorkerDied) and results["always"].attempts == 2
+    started = [e.split(" on worker")[0] + e[e.index(" (attempt"):] for e in events if " started on worker" in e]
+    assert started == ["a started (attempt 1)", "always started (attempt 1)", "always started (attempt 2)",
+                       "b started (attempt 1)"]
+
+
 def test_jobs_are_capped_by_cores_and_patients():
     assert worker_count(64, 3) == min(cores(), 3)
     assert worker_count(0, 1000) == cores()

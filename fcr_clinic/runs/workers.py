@@ -2,10 +2,13 @@
 
 :func:`run_in_workers` runs ``target(payload)`` for every task in up to ``jobs`` fresh Python processes
 (``python -m fcr_clinic.runs._worker``: nothing inherited from the parent, and, unlike multiprocessing's
-spawn, the caller's main script is never run again).  Each worker gets one task at a time, so when a worker
-dies (the out-of-memory killer, a crash in a native library, ``kill -9``) the parent knows which task it
-held: that task is given to a new worker once more, and after a second death it comes back as
-:class:`WorkerDied` instead of a result.  The other tasks never notice.
+spawn, the caller's main script is never run again).  A worker works on one task at a time, in the order
+they were given; the next one already waits in its pipe (:data:`TASKS_PER_WORKER`), so that a worker never
+sits idle while the parent handles the result it just sent.  When a worker dies (the out-of-memory killer,
+a crash in a native library, ``kill -9``) the parent knows which task it was working on (the oldest one
+not answered): that task is given to a new worker once more, and after a second death it comes back as
+:class:`WorkerDied` instead of a result; the task waiting behind it had not started and simply goes to
+another worker.  The other tasks never notice.
 
 Workers end with their parent: on Linux through ``prctl(PR_SET_PDEATHSIG, SIGKILL)``, everywhere through a
 watchdog thread that polls the parent's pid, so a parent killed with ``kill -9`` leaves no orphans.
@@ -29,6 +32,9 @@ from fcr_clinic.runs.allocator import keep_freed_memory
 
 #: How often (seconds) a worker checks that its parent is alive where PR_SET_PDEATHSIG is not available.
 WATCHDOG_PERIOD_S = 0.5
+#: Tasks given to a worker before it answers: the one it works on and the next (measured: with one, each
+#: worker of a two-worker cohort waited about 2.7 ms a patient for the parent, a fifth of a patient's time).
+TASKS_PER_WORKER = 2
 
 
 @dataclass(frozen=True)
@@ -141,7 +147,7 @@ class _Worker:
             os.close(result_write)
         self.tasks = Connection(task_write, readable=False)
         self.results = Connection(result_read, writable=False)
-        self.task: tuple[str, Any] | None = None
+        self.given: deque[tuple[str, Any]] = deque()  # sent and not answered; the first is being worked on
         self.tasks.send(list(sys.path))
         self.tasks.send(target)
 
@@ -151,7 +157,7 @@ class _Worker:
 
     def give(self, task: tuple[str, Any]) -> bool:
         """Send a task; False when the worker is already dead."""
-        self.task = task
+        self.given.append(task)
         try:
             self.tasks.send(task)
         except OSError:
@@ -201,17 +207,22 @@ def run_in_workers(tasks: Sequence[tuple[str, Any]], target: Callable[[Any], Any
         workers.append(_Worker(target))
         event(f"worker {workers[-1].pid} started")
 
+    def begins(worker: _Worker) -> None:
+        """The worker's oldest task is the one it works on now."""
+        key = worker.given[0][0]
+        attempts[key] = attempts.get(key, 0) + 1
+        event(f"{key} started on worker {worker.pid} (attempt {attempts[key]})")
+
     try:
         for _ in range(n_workers):
             start()
         while done < total:
             for worker in workers:
-                if worker.task is None and queue:
-                    key, payload = queue.popleft()
-                    attempts[key] = attempts.get(key, 0) + 1
-                    event(f"{key} started on worker {worker.pid} (attempt {attempts[key]})")
-                    worker.give((key, payload))  # a dead worker shows as EOF below
-            busy = [w for w in workers if w.task is not None]
+                while len(worker.given) < TASKS_PER_WORKER and queue:
+                    worker.give(queue.popleft())  # a dead worker shows as EOF below
+                    if len(worker.given) == 1:
+                        begins(worker)
+            busy = [w for w in workers if w.given]
             ready = wait([w.results for w in busy])
             for worker in busy:
                 if worker.results not in ready:
@@ -222,7 +233,8 @@ def run_in_workers(tasks: Sequence[tuple[str, Any]], target: Callable[[Any], Any
                     worker.process.wait()
                     worker.close()
                     workers.remove(worker)
-                    key, payload = worker.task
+                    key, payload = worker.given.popleft()
+                    queue.extendleft(reversed(worker.given))  # not started: back in front, as they were
                     died = WorkerDied(key, worker.process.returncode, attempts[key])
                     event(f"worker {worker.pid} died ({died.cause}) while processing {key}")
                     if attempts[key] <= retries:
@@ -233,7 +245,9 @@ def run_in_workers(tasks: Sequence[tuple[str, Any]], target: Callable[[Any], Any
                     if queue and len(workers) < n_workers:
                         start()
                     continue
-                worker.task = None
+                worker.given.popleft()
+                if worker.given:
+                    begins(worker)
                 done += 1
                 if isinstance(value, _TaskRaised):
                     raise TaskRaised(f"{key}: {value.text}")
