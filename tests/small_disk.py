@@ -27,9 +27,12 @@ def _small_file_system(mountpoint: Path, size: str) -> str | None:
     uid, gid = os.getuid(), os.getgid()
     if libc.unshare(CLONE_NEWUSER | CLONE_NEWNS) != 0:
         return f"no user namespace for a small file system ({os.strerror(ctypes.get_errno())})"
-    Path("/proc/self/setgroups").write_text("deny")
-    Path("/proc/self/uid_map").write_text(f"0 {uid} 1")
-    Path("/proc/self/gid_map").write_text(f"0 {gid} 1")
+    try:
+        Path("/proc/self/setgroups").write_text("deny")
+        Path("/proc/self/uid_map").write_text(f"0 {uid} 1")
+        Path("/proc/self/gid_map").write_text(f"0 {gid} 1")
+    except OSError as exc:
+        return f"cannot map this user into the namespace ({exc.strerror or exc})"
     if libc.mount(None, b"/", None, MS_REC | MS_PRIVATE, None) != 0 or \
             libc.mount(b"fcr-test", str(mountpoint).encode(), b"tmpfs", 0, f"size={size}".encode()) != 0:
         return f"cannot mount a small tmpfs ({os.strerror(ctypes.get_errno())})"
