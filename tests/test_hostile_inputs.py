@@ -384,6 +384,71 @@ def test_a_folder_without_read_permission_costs_only_its_patient(tmp_path):
         shutil.rmtree(base, ignore_errors=True)
 
 
+def _as_an_ordinary_user(argv: list[str]) -> tuple[int, str]:
+    """main(argv) with a user's rights (root's dropped in a forked child: root writes everywhere); the exit
+    code and what it printed on stderr."""
+    import contextlib
+    import io
+    import os
+
+    if os.geteuid() != 0:
+        stderr = io.StringIO()
+        with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
+            code = main(argv)
+        return code, stderr.getvalue()
+    read_end, write_end = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        code = 99
+        try:
+            os.close(read_end)
+            os.setgroups([])
+            os.setgid(65534)
+            os.setuid(65534)
+            stderr = io.StringIO()
+            with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
+                code = main(argv)
+            os.write(write_end, stderr.getvalue().encode())
+        finally:
+            os._exit(code)
+    os.close(write_end)
+    with os.fdopen(read_end, "rb") as pipe:
+        printed = pipe.read().decode()
+    return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]), printed
+
+
+def test_a_read_only_output_folder_is_refused_before_any_work(tmp_path):
+    """--out that cannot be written (or created) is a usage error naming it, for cohort and analyze alike;
+    nothing is written anywhere."""
+    import os
+    import shutil
+    import tempfile
+
+    if os.name != "posix":
+        pytest.skip("POSIX permissions")
+    base = Path(tempfile.mkdtemp(prefix="fcr_clinic_ro_", dir="/tmp"))  # tmp_path's parents are private
+    try:
+        base.chmod(0o755)
+        root = cohort_of(base / "c", {"A": {}})
+        out = base / "out"
+        out.mkdir()
+        assert main(["cohort", str(root), "--out", str(base / "warm"), "--quiet", "--no-reports",
+                     "--uncertainty-draws", "100"]) == 0  # every module loaded before dropping root
+        shutil.rmtree(base / "warm")
+        out.chmod(0o555)
+        if os.geteuid() != 0 and os.access(out, os.W_OK):
+            pytest.skip("this file system ignores permissions")
+        code, printed = _as_an_ordinary_user(["cohort", str(root), "--out", str(out), "--quiet", "--no-reports"])
+        assert (code, printed) == (2, f"error: --out {out}: the folder is not writable\n")
+        code, printed = _as_an_ordinary_user(["analyze", str(root / "A"), "--out", str(out), "--quiet"])
+        assert (code, printed) == (2, f"error: --out {out}: the folder is not writable\n")
+        code, printed = _as_an_ordinary_user(["cohort", str(root), "--out", str(out / "new"), "--quiet"])
+        assert (code, printed) == (2, f"error: --out {out / 'new'}: cannot create the folder in {out}\n")
+        assert list(out.iterdir()) == []
+    finally:
+        shutil.rmtree(base, ignore_errors=True)
+
+
 def test_a_bad_mm_per_pixel_in_participants_is_blamed_on_participants(tmp_path, capsys):
     root = tmp_path / "c"
     ext, flex, _ = build_spine()
