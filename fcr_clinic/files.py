@@ -34,7 +34,7 @@ import stat
 import tempfile
 from collections import Counter
 from pathlib import Path
-from typing import Any, Iterable, Iterator, Sequence
+from typing import Any, Iterable, Iterator, NoReturn, Sequence
 
 from fcr_clinic.errors import InputError, Problem
 
@@ -353,14 +353,17 @@ def _atomic_write_bytes(path: Path, data: bytes | Iterable[bytes]) -> None:
                 for chunk in data:
                     handle.write(chunk)
         os.replace(tmp, path)
-    except OSError as exc:
+    except BaseException as exc:
         Path(tmp).unlink(missing_ok=True)
-        if exc.filename is None:  # a failed write names no file: say which one (a full disk...)
-            raise OSError(exc.errno, exc.strerror, str(path)) from exc
-        raise
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        _raise_naming(exc, path)
+
+
+def _raise_naming(exc: BaseException, path: Path | None) -> NoReturn:
+    """Raise ``exc`` again; an OSError that names no file (a failed write on a full disk) as the same error
+    naming ``path``."""
+    if isinstance(exc, OSError) and exc.filename is None and path is not None:
+        raise OSError(exc.errno, exc.strerror, str(path)) from exc
+    raise exc
 
 
 def write_all_or_none(contents: Sequence[tuple[str | Path, bytes]]) -> list[Path]:
@@ -375,16 +378,10 @@ def write_all_or_none(contents: Sequence[tuple[str | Path, bytes]]) -> list[Path
             os.chmod(temporary, 0o666 & ~_umask())
             with os.fdopen(fd, "wb") as handle:
                 handle.write(data)
-    except OSError as exc:
+    except BaseException as exc:
         for temporary, _ in staged:
             Path(temporary).unlink(missing_ok=True)
-        if exc.filename is None and staged:
-            raise OSError(exc.errno, exc.strerror, str(staged[-1][1])) from exc
-        raise
-    except BaseException:
-        for temporary, _ in staged:
-            Path(temporary).unlink(missing_ok=True)
-        raise
+        _raise_naming(exc, staged[-1][1] if staged else None)
     for temporary, target in staged:
         os.replace(temporary, target)
     return [target for _, target in staged]
