@@ -281,6 +281,7 @@ def test_a_full_disk_stops_with_a_message_then_resume_gives_the_exact_tables(coh
         answer["full_exit"], _, answer["full_stderr"] = quietly(["cohort", str(cohort), "--out", str(out), *OPTIONS])
         answer["complete_after_full"] = sorted(
             p.name for p in out.iterdir() if p.is_dir() and (m := read_manifest(p)) is not None and m.complete)
+        answer["folders_after_full"] = sorted(p.name for p in out.iterdir() if p.is_dir())
         answer["errors_after_full"] = (out / "errors.csv").exists()
         grow("64m")  # the user frees some space
         answer["resumed_exit"], _, answer["resumed_stderr"] = quietly(
@@ -295,6 +296,7 @@ def test_a_full_disk_stops_with_a_message_then_resume_gives_the_exact_tables(coh
     assert "No space left on device" in message and str(out) in message and "--resume" in message
     assert "Traceback" not in message and not answer["errors_after_full"]
     assert 1 <= len(answer["complete_after_full"]) < 5  # the disk filled in the middle of the cohort
+    assert answer["folders_after_full"] == answer["complete_after_full"]  # no half-written patient folder
     assert "cannot write the outputs: No space left on device" in answer["log"]
     assert answer["resumed_exit"] == 0, answer["resumed_stderr"]
     assert {name: data.encode() for name, data in answer["tables"].items()} == reference
