@@ -7,11 +7,12 @@ mount goes with the child.  Where the system allows no user namespace the test i
 
 from __future__ import annotations
 
-import json
 import os
 from pathlib import Path
 
 import pytest
+
+from forked import in_a_forked_child
 
 CLONE_NEWNS, CLONE_NEWUSER = 0x00020000, 0x10000000
 MS_REMOUNT, MS_REC, MS_PRIVATE = 32, 0x4000, 1 << 18
@@ -51,29 +52,14 @@ def _grow(mountpoint: Path, size: str) -> None:
 def on_a_small_disk(mountpoint: Path, size: str, work) -> dict:
     """``work(grow)`` in a forked child that sees ``mountpoint`` as a tmpfs of ``size`` (``grow(size)`` resizes
     it); its JSON-able answer.  The namespaces and the mount belong to the child alone, and go with it."""
-    import json
-
     mountpoint.mkdir(exist_ok=True)
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        code = 0
-        try:
-            os.close(read_end)
-            why_not = _small_file_system(mountpoint, size)
-            answer = {"skip": why_not} if why_not else work(lambda new: _grow(mountpoint, new))
-        except BaseException as exc:  # noqa: BLE001 - reported to the test
-            answer, code = {"error": f"{type(exc).__name__}: {exc}"}, 1
-        with os.fdopen(write_end, "w") as pipe:
-            pipe.write(json.dumps(answer))
-        os._exit(code)
-    os.close(write_end)
-    with os.fdopen(read_end) as pipe:
-        answer = json.loads(pipe.read() or '{"error": "the child said nothing"}')
-    os.waitpid(pid, 0)
+
+    def child() -> dict:
+        why_not = _small_file_system(mountpoint, size)
+        return {"skip": why_not} if why_not else work(lambda new: _grow(mountpoint, new))
+
+    answer = in_a_forked_child(child)
     if "skip" in answer:
         pytest.skip(answer["skip"])
     assert "error" not in answer, answer.get("error")
     return answer
-
-

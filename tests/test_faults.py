@@ -17,6 +17,7 @@ import pytest
 from fcr_clinic.cli import main
 from fcr_clinic.runs import OutputLock, WorkerDied, run_in_workers, worker_count
 from fcr_clinic.runs.workers import cores
+from forked import quietly
 from small_disk import on_a_small_disk
 
 pytestmark = pytest.mark.skipif(os.name != "posix", reason="worker processes and kill -9 need POSIX")
@@ -256,17 +257,6 @@ def test_a_commit_interrupted_after_its_pending_manifest_is_redone_on_resume(coh
 
 
 # ----------------------------------------------------------------------------- a full disk
-def quietly(argv: list[str]) -> tuple[int, str, str]:
-    """main(argv): its exit code, stdout and stderr."""
-    import contextlib
-    import io
-
-    stdout, stderr = io.StringIO(), io.StringIO()
-    with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(stdout):
-        code = main(argv)
-    return code, stdout.getvalue(), stderr.getvalue()
-
-
 def test_a_full_disk_stops_with_a_message_then_resume_gives_the_exact_tables(cohort, reference, tmp_path):
     """A real full disk (a 96 KiB tmpfs): patients that no longer fit are listed in the log, the run stops at
     the cohort tables with a message that names the folder and says what to do (no traceback), every patient

@@ -341,6 +341,29 @@ def test_bad_utf8_after_a_quoted_line_break_names_the_spreadsheet_row(patient, t
 
 
 # ----------------------------------------------------------------------------- issue 9: discovery never stops
+def _as_an_ordinary_user(argv: list[str]) -> tuple[int, str]:
+    """main(argv) with a user's rights (root's dropped in a forked child: root writes everywhere); the exit
+    code and what it printed on stderr."""
+    import os
+
+    from forked import in_a_forked_child, quietly
+
+    if os.geteuid() != 0:
+        code, _, printed = quietly(argv)
+        return code, printed
+
+    def child() -> dict:
+        os.setgroups([])
+        os.setgid(65534)
+        os.setuid(65534)
+        code, _, printed = quietly(argv)
+        return {"code": code, "printed": printed}
+
+    answer = in_a_forked_child(child)
+    assert "error" not in answer, answer["error"]
+    return answer["code"], answer["printed"]
+
+
 def test_a_folder_without_read_permission_costs_only_its_patient(tmp_path):
     import os
     import shutil
@@ -359,21 +382,9 @@ def test_a_folder_without_read_permission_costs_only_its_patient(tmp_path):
         assert main([*argv[:3], str(base / "warm"), *argv[4:]]) == 0  # every module loaded before dropping root
         shutil.rmtree(base / "warm")
         (root / "A").chmod(0)
-        if os.geteuid() == 0:  # drop the privilege: root reads everything
-            pid = os.fork()
-            if pid == 0:
-                try:
-                    os.setgroups([])
-                    os.setgid(65534)
-                    os.setuid(65534)
-                    os._exit(main(argv))
-                except BaseException:
-                    os._exit(99)
-            code = os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1])
-        else:
-            if os.access(root / "A", os.R_OK):
-                pytest.skip("this file system ignores permissions")
-            code = main(argv)
+        if os.geteuid() != 0 and os.access(root / "A", os.R_OK):
+            pytest.skip("this file system ignores permissions")
+        code, _ = _as_an_ordinary_user(argv)  # root reads everything: its privilege is dropped
         assert code == 3
         errors = rows_of(out / "errors.csv")
         assert [e["patient_id"] for e in errors] == ["A"]
@@ -382,39 +393,6 @@ def test_a_folder_without_read_permission_costs_only_its_patient(tmp_path):
     finally:
         (base / "c" / "A").chmod(0o755)
         shutil.rmtree(base, ignore_errors=True)
-
-
-def _as_an_ordinary_user(argv: list[str]) -> tuple[int, str]:
-    """main(argv) with a user's rights (root's dropped in a forked child: root writes everywhere); the exit
-    code and what it printed on stderr."""
-    import contextlib
-    import io
-    import os
-
-    if os.geteuid() != 0:
-        stderr = io.StringIO()
-        with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
-            code = main(argv)
-        return code, stderr.getvalue()
-    read_end, write_end = os.pipe()
-    pid = os.fork()
-    if pid == 0:
-        code = 99
-        try:
-            os.close(read_end)
-            os.setgroups([])
-            os.setgid(65534)
-            os.setuid(65534)
-            stderr = io.StringIO()
-            with contextlib.redirect_stderr(stderr), contextlib.redirect_stdout(io.StringIO()):
-                code = main(argv)
-            os.write(write_end, stderr.getvalue().encode())
-        finally:
-            os._exit(code)
-    os.close(write_end)
-    with os.fdopen(read_end, "rb") as pipe:
-        printed = pipe.read().decode()
-    return os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]), printed
 
 
 def test_a_read_only_output_folder_is_refused_before_any_work(tmp_path):

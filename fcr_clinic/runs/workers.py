@@ -32,8 +32,8 @@ from fcr_clinic.runs.allocator import keep_freed_memory
 
 #: How often (seconds) a worker checks that its parent is alive where PR_SET_PDEATHSIG is not available.
 WATCHDOG_PERIOD_S = 0.5
-#: Tasks given to a worker before it answers: the one it works on and the next (measured: with one, each
-#: worker of a two-worker cohort waited about 2.7 ms a patient for the parent, a fifth of a patient's time).
+#: Tasks given to a worker before it answers: the one it works on and the next (measured on 1,000 patients
+#: with two workers: with one task each, the workers sat idle 3.3-3.6 s of their 19 s; with two, 2.6 s).
 TASKS_PER_WORKER = 2
 
 
